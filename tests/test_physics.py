@@ -80,6 +80,35 @@ def test_wall_too_far_is_not_touched():
     np.testing.assert_allclose(angles[[0, -1]], [-50.0, 50.0], atol=1e-9)
 
 
+def test_both_sides_protract_from_back_to_front_as_mirror_images():
+    # Two whiskers at rest +-60 deg from mirrored bases, each with a box ahead of it on its own
+    # side (mirrored boxes): both sweeps run from back to front (tip x grows along the sweep),
+    # and every observation on the left is the mirror image (y -> -y) of the one on the right.
+    pair = WhiskerArray(
+        name="pair",
+        base=np.array([[-0.02, 0.01, 0.1], [-0.02, -0.01, 0.1]]),
+        rest_yaw=np.radians([60.0, -60.0]),
+        elevation=np.zeros(2),
+        length=np.array([0.15, 0.15]),
+        sweep=np.radians([50.0, 50.0]),
+    )
+    np.testing.assert_array_equal(pair.protraction, [-1.0, 1.0])
+    free = noiseless_whisk(arena_with(), pair)
+    assert np.all(np.diff(free.sweep_tips[:, :, 0], axis=1) > 0)
+    np.testing.assert_allclose(free.sweep_tips[0] * [1, -1], free.sweep_tips[1], atol=1e-12)
+    boxes = [
+        {"type": "box", "center": [0.08, side * 0.16], "size": [0.04, 0.08], "angle_deg": 0.0}
+        for side in (1, -1)
+    ]
+    w = noiseless_whisk(arena_with(*boxes), pair)
+    assert w.contact.all()
+    # The first touch on the way forward is on each box's rear face (x = 0.06).
+    np.testing.assert_allclose(w.contact_true[:, 0], 0.06, atol=2e-4)
+    np.testing.assert_allclose(w.contact_true[0] * [1, -1], w.contact_true[1], atol=2e-4)
+    np.testing.assert_allclose(w.contact_est[0] * [1, -1], w.contact_est[1], atol=2e-4)
+    np.testing.assert_allclose(w.deflection[0], w.deflection[1])
+
+
 def test_shaft_already_across_a_wall_touches_at_the_start_of_the_sweep():
     # d < L cos(50 deg): at -50 deg the shaft already crosses x = d, at (d, -d tan 50); the
     # tip estimate lies beyond the wall.

@@ -6,9 +6,12 @@ along +v is converted at the file boundary, never inside the maths.
 
 Each whisker ``i`` is a straight rod from ``base[i]`` (metres, 3-D, head frame). At whisker angle
 ``a`` (radians, about the vertical axis through its base) its direction is
-``(cos(elev) cos(yaw), cos(elev) sin(yaw), sin(elev))`` with ``yaw = rest_yaw[i] + a``; a whisk
-sweeps ``a`` from ``-sweep[i]`` to ``+sweep[i]``. Its floor projection has length
-``length[i] * cos(elevation[i])``.
+``(cos(elev) cos(yaw), cos(elev) sin(yaw), sin(elev))`` with
+``yaw = rest_yaw[i] + protraction[i] a``; a whisk sweeps ``a`` from ``-sweep[i]`` (retracted)
+to ``+sweep[i]`` (protracted). ``protraction`` is ``-1`` for a whisker at rest on the left
+(``rest_yaw > 0``) and ``+1`` otherwise, so that the whiskers of both sides sweep from back to
+front together, mirror images of each other, as a rodent's and Shrewbot's do. Its floor
+projection has length ``length[i] * cos(elevation[i])``.
 """
 
 from __future__ import annotations
@@ -57,6 +60,12 @@ class WhiskerArray:
     @property
     def n_whiskers(self) -> int:
         return len(self.base)
+
+    @property
+    def protraction(self) -> np.ndarray:
+        """``(W,)`` sign of ``d yaw / d a``: ``-1`` on the left (``rest_yaw > 0``), else
+        ``+1``; a growing whisker angle ``a`` always turns a whisker towards the front."""
+        return np.where(self.rest_yaw > 0, -1.0, 1.0)
 
     @property
     def floor_length(self) -> np.ndarray:

@@ -96,7 +96,11 @@ def _shafts(array, pose, angles):
     angles = np.asarray(angles, float)
     extra = (1,) * (angles.ndim - 1)
     base = geometry.transform_points(pose, array.base[:, :2]).reshape((-1,) + extra + (2,))
-    yaw = pose[2] + array.rest_yaw.reshape((-1,) + extra) + angles
+    yaw = (
+        pose[2]
+        + array.rest_yaw.reshape((-1,) + extra)
+        + array.protraction.reshape((-1,) + extra) * angles
+    )
     length = array.floor_length.reshape((-1,) + extra)
     p1 = base + length[..., None] * np.stack([np.cos(yaw), np.sin(yaw)], -1)
     return np.broadcast_to(base, p1.shape), p1
@@ -106,7 +110,7 @@ def tip_positions(array: WhiskerArray, angles) -> np.ndarray:
     """Head-frame tip positions ``(W, ..., 2)`` at whisker angles ``(W, ...)`` (radians)."""
     angles = np.asarray(angles, float)
     extra = (1,) * (angles.ndim - 1)
-    yaw = array.rest_yaw.reshape((-1,) + extra) + angles
+    yaw = array.rest_yaw.reshape((-1,) + extra) + array.protraction.reshape((-1,) + extra) * angles
     length = array.floor_length.reshape((-1,) + extra)
     base = array.base[:, :2].reshape((-1,) + extra + (2,))
     return base + length[..., None] * np.stack([np.cos(yaw), np.sin(yaw)], -1)
@@ -173,6 +177,7 @@ class _SubArray:
     def __init__(self, array: WhiskerArray, idx):
         self.base = array.base[idx]
         self.rest_yaw = array.rest_yaw[idx]
+        self.protraction = array.protraction[idx]
         self.floor_length = array.floor_length[idx]
 
 
