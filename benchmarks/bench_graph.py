@@ -37,19 +37,9 @@ DEFAULT_SEED = 2013
 
 
 def log_path(seed: int) -> str:
-    """The dataset name for the default seed, else a cached simulated log of that seed."""
-    from tslam import __version__, datasets
-    from tslam.robot import simulator
-
-    if seed == DEFAULT_SEED:
-        return "shrewbot-arena"
-    path = datasets.cache_dir() / f"bench-shrewbot-arena-seed{seed}-n2857-v{__version__}.npz"
-    if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        simulator.simulate_to_file(
-            "shrewbot-arena", "shrewbot", "attention", 2857, seed=seed, out=path
-        )
-    return str(path)
+    """The dataset name of the default setting at simulator seed ``seed`` (made and cached on
+    first use, named by the simulator's recipe like every simulated dataset)."""
+    return "shrewbot-arena" if seed == DEFAULT_SEED else f"shrewbot-arena@{seed}"
 
 
 def one(seed: int, settings: dict, max_steps: int | None) -> tuple[dict, object]:
@@ -135,8 +125,10 @@ def main(argv=None) -> dict:
     args = p.parse_args(argv)
     settings = json.loads(args.settings)
     seeds = list(range(DEFAULT_SEED, DEFAULT_SEED + args.logs))
+    from tslam import datasets
+
     for seed in seeds:  # simulate (and cache) first, so that workers only read
-        log_path(seed)
+        datasets.resolve(log_path(seed))
     rows = []
     jobs = [(seed, settings, args.max_steps) for seed in seeds]
     pool = None

@@ -49,6 +49,30 @@ def cache_dir() -> Path:
     return Path(os.environ.get("TSLAM_CACHE", Path.home() / ".cache" / "tslam"))
 
 
+def recipe(name: str) -> dict | None:
+    """The simulator's arguments for a simulated dataset name, or None if it is not one.
+
+    ``NAME@SEED`` (``shrewbot-arena@2014``) is ``NAME``'s recipe with the simulator seed
+    ``SEED``: another realisation of the same setting (trajectory, sensor and odometry noise).
+    """
+    base, sep, seed = name.partition("@")
+    if base not in SIMULATED:
+        return None
+    if not sep:
+        return dict(SIMULATED[base])
+    if not seed.isdigit():
+        raise UsageError(f"dataset {name!r}: the part after '@' must be a simulator seed (digits)")
+    return {**SIMULATED[base], "seed": int(seed)}
+
+
+def is_simulated(name: str) -> bool:
+    """Whether ``name`` names a simulated dataset (``NAME`` or ``NAME@SEED``)."""
+    try:
+        return recipe(str(name)) is not None
+    except UsageError:
+        return False
+
+
 def recipe_hash(name: str) -> str:
     """A digest of what makes a simulated dataset: its arguments and the simulator itself.
 
@@ -59,7 +83,7 @@ def recipe_hash(name: str) -> str:
     import json
 
     package = Path(__file__).resolve().parent
-    digest = hashlib.sha256(json.dumps(SIMULATED[name], sort_keys=True).encode())
+    digest = hashlib.sha256(json.dumps(recipe(name), sort_keys=True).encode())
     files = sorted((package / "robot").glob("*.py"))
     files += sorted((package / "data" / "arenas").glob("*.json"))
     files += sorted((package / "data" / "arrays").glob("*.json"))
@@ -74,8 +98,11 @@ def simulated_path(name: str) -> Path:
     concurrent processes, such as a sweep's workers, never read a half-written log)."""
     from tslam.robot import simulator
 
-    args = SIMULATED[name]
-    path = cache_dir() / f"{name}-seed{args['seed']}-n{args['n_whisks']}-{recipe_hash(name)}.npz"
+    args = recipe(name)
+    if args is None:
+        raise UsageError(f"no simulated dataset {name!r} (simulated: {', '.join(SIMULATED)})")
+    base = name.partition("@")[0]
+    path = cache_dir() / f"{base}-seed{args['seed']}-n{args['n_whisks']}-{recipe_hash(name)}.npz"
     if not path.exists():
         log.info("simulating %s into %s", name, path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -91,7 +118,7 @@ def simulated_path(name: str) -> Path:
 def resolve(name_or_path: str | Path) -> tuple[Path, Path | None]:
     """``(log path, relations path or None)`` for a dataset name or a path."""
     key = str(name_or_path)
-    if key in SIMULATED:
+    if recipe(key) is not None:
         return simulated_path(key), None
     if key in REAL:
         log_file, rel_file = REAL[key]
@@ -99,7 +126,9 @@ def resolve(name_or_path: str | Path) -> tuple[Path, Path | None]:
     path = Path(name_or_path)
     if not path.exists():
         names = ", ".join(list(SIMULATED) + list(REAL))
-        raise UsageError(f"no such log or dataset: {key!r} (datasets: {names})")
+        raise UsageError(
+            f"no such log or dataset: {key!r} (datasets: {names}; a simulated one takes @SEED)"
+        )
     return path, sibling_relations(path)
 
 

@@ -193,7 +193,7 @@ def load_spec_file(path: str | Path) -> SweepSpec:
 
     def local(p):
         p = str(p)
-        if p in datasets.SIMULATED or p in datasets.REAL or Path(p).is_absolute():
+        if datasets.is_simulated(p) or p in datasets.REAL or Path(p).is_absolute():
             return p
         return str(base / p) if (base / p).exists() or not Path(p).exists() else p
 
