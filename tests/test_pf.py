@@ -3,7 +3,7 @@ import logging
 import numpy as np
 import pytest
 
-from tslam import grid, sources
+from tslam import geometry, grid, sources
 from tslam.backends.base import RunContext, Step, make_backend
 from tslam.backends.particle_filter import ParticleFilter, contact_directions
 from tslam.backends.pf_reference import ReferenceParticleFilter
@@ -39,6 +39,7 @@ def run_pair(log, lam, steps, **settings):
     [
         {"n_particles": 12},
         {"n_particles": 9, "resample": "neff", "blob_side": "beyond", "output": "mean"},
+        {"n_particles": 11, "likelihood_gain": 0.3},
         {
             "n_particles": 7,
             "p_miss": 0.05,
@@ -74,6 +75,41 @@ def test_fast_filter_agrees_with_reference(short_log, settings):
             fast.grids.check()
     assert n_resampled > 0
     np.testing.assert_array_equal(fast.map().probability, ref.map().probability)
+    # The smoothed output: the final best particle's ancestry (fast: backtracked through the
+    # stored resampling indexes) against its whole path (reference: copied at each resampling).
+    np.testing.assert_allclose(fast.smoothed(), ref.smoothed(), atol=1e-5)
+
+
+def test_smoothed_path_is_the_final_particles_ancestry(short_log):
+    src = sources.open_source(short_log, 1.0)
+    pf = ParticleFilter(src.context, np.random.default_rng(2), n_particles=20, **SMALL)
+    out = np.array([pf.step(st) for st in src.steps()])
+    path = pf.smoothed()
+    assert path.shape == out.shape
+    np.testing.assert_allclose(path[0], src.context.initial_pose, atol=1e-6)
+    np.testing.assert_allclose(path[-1], out[-1], atol=1e-5)  # where the output ends
+    # Consecutive poses of one particle differ by the input odometry plus its own noise only:
+    # the path never jumps between particles, unlike the per-step output.
+    steps = list(src.steps())
+    noise = np.array(
+        [
+            (geometry.ominus(path[n], path[n - 1]) - steps[n].odometry) / steps[n].odometry_sigma
+            for n in range(1, len(path))
+        ]
+    )
+    assert np.abs(noise).max() < 6.0
+    jumps = np.array(
+        [
+            (geometry.ominus(out[n], out[n - 1]) - steps[n].odometry) / steps[n].odometry_sigma
+            for n in range(1, len(out))
+        ]
+    )
+    assert np.abs(jumps).max() > 6.0  # the per-step output does jump on this log
+    off = ParticleFilter(
+        src.context, np.random.default_rng(2), n_particles=5, smoothed_output=False
+    )
+    off.step(steps[0])
+    assert off.smoothed() is None
 
 
 def test_mapping_mode_runs_one_particle_along_the_input(short_log):

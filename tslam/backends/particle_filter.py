@@ -13,7 +13,9 @@ whisk (per :class:`~tslam.backends.base.Step`), in this order:
    ``max(p, likelihood_floor)`` of its cell, each swept free tip point ``max(1 - p, floor)``;
    ``log w_i += sum of logs``, then the weights are normalised.
 3. **Output.** The pose of the particle with the highest normalised weight (the paper's
-   highest-posterior particle), ties to the lowest index.
+   highest-posterior particle), ties to the lowest index. After the last whisk,
+   :meth:`ParticleFilter.smoothed` gives a second estimate: the final highest-posterior
+   particle's own path, back through its ancestors (the path that built the map it outputs).
 4. **Resample** (``resample="every-step"``, the paper's choice, or ``"neff"``: only when the
    effective sample size falls below ``neff_threshold * N``) with low-variance resampling
    (:func:`tslam.resampling.low_variance_resample`, one ``rng.random()`` per resampling).
@@ -111,7 +113,18 @@ class Settings(pydantic.BaseModel):
     p_miss: float = pydantic.Field(
         0.0, ge=0, lt=1, description="probability a whisker misses a contact (robust sweep term)"
     )
+    likelihood_gain: float = pydantic.Field(
+        1.0,
+        gt=0,
+        le=1,
+        description="exponent of a whisk's whole likelihood (tempering; 1: the paper's filter)",
+    )
     resample: Literal["every-step", "neff"] = "every-step"
+    smoothed_output: bool = pydantic.Field(
+        True,
+        description="also give the final highest-posterior particle's whole path (its ancestry; "
+        "poses_smoothed.tum); keeps every step's particle poses, float32",
+    )
     neff_threshold: float = pydantic.Field(
         0.5, gt=0, le=1, description="resample when N_eff < this * N (resample='neff')"
     )
@@ -361,6 +374,9 @@ class ParticleFilter:
         self._neff: list[float] = []
         self._parents: list[int] = []
         self._peak_storage = self.grids.storage_bytes()
+        # Ancestry for smoothed(): each step's particle poses before resampling, and the
+        # resampling indexes (None: no resampling that step).
+        self._history: list[tuple[np.ndarray, np.ndarray | None]] = []
 
     def step(self, step: Step) -> np.ndarray:
         """One whisk: motion -> weight -> output -> resample -> fuse (module docstring)."""
@@ -374,7 +390,11 @@ class ParticleFilter:
         self._move(step)
         w = self._weigh(step, contacts, free)
         pose = self._output(w)
+        before = self.poses.astype(np.float32) if self.settings.smoothed_output else None
         groups = self._resample(w)
+        if before is not None:
+            idx = self.last_indexes
+            self._history.append((before, None if idx is None else idx.astype(np.int32)))
         self._fuse(step, contacts, free, groups)
         self._n_steps += 1
         return pose
@@ -398,7 +418,7 @@ class ParticleFilter:
             self.poses, contacts, free, m.log_p, m.log_1mp, self._trig, free_group_size(step),
             s.p_miss,
         )  # fmt: skip
-        self.log_w = normalised_log_weights(self.log_w + loglik)
+        self.log_w = normalised_log_weights(self.log_w + s.likelihood_gain * loglik)
         w = np.exp(self.log_w)
         self.best = int(np.argmax(w))
         self.last_weights = w
@@ -447,6 +467,22 @@ class ParticleFilter:
         )  # fmt: skip
         self._parents.append(len(groups))
         self._peak_storage = max(self._peak_storage, self.grids.storage_bytes())
+
+    def smoothed(self) -> np.ndarray | None:
+        """The path ``(N, 3)`` of the highest-posterior particle after the last step: its pose
+        at every step, following its ancestry back through the resamplings (the path along
+        which its map, :meth:`map`, was built; GMapping's output). None if
+        ``smoothed_output`` is off. Poses are kept as float32 (sub-micrometre here)."""
+        if not self.settings.smoothed_output or not self._history:
+            return None
+        out = np.empty((len(self._history), 3))
+        k = self.best  # index after the last step's resampling
+        for n in range(len(self._history) - 1, -1, -1):
+            poses, idx = self._history[n]
+            if idx is not None:
+                k = int(idx[k])  # the parent, an index before this step's resampling
+            out[n] = poses[k]
+        return out
 
     def map(self) -> GridMap:
         """The map of the highest-posterior particle after the last step."""

@@ -124,6 +124,7 @@ class ReferenceParticleFilter:
         else:
             one = np.full((m.spec.ny, m.spec.nx), m.fill, dtype=np.int16)
         self.maps = np.repeat(one[None], self.n, axis=0)
+        self.paths = np.zeros((self.n, 0, 3))  # every particle's whole path, copied whole
         self.best = 0
         self._started = False
         self.last_weights: np.ndarray | None = None  # for tests: the normalised weights
@@ -142,6 +143,7 @@ class ReferenceParticleFilter:
             self.poses = geometry.compose(self.poses, np.asarray(step.odometry, dtype=float))
         self._started = True
         cos_t, sin_t = np.cos(self.poses[:, 2]), np.sin(self.poses[:, 2])
+        self.paths = np.concatenate([self.paths, self.poses[:, None, :]], axis=1)
 
         self.last_indexes = None
         if self.n > 1:
@@ -161,7 +163,7 @@ class ReferenceParticleFilter:
                     for i in range(self.n)
                 ]
             )
-            log_w = normalised_log_weights(self.log_w + loglik)
+            log_w = normalised_log_weights(self.log_w + s.likelihood_gain * loglik)
             w = np.exp(log_w)
             self.last_weights = w
             self.best = int(np.argmax(w))
@@ -173,6 +175,7 @@ class ReferenceParticleFilter:
                 self.poses = self.poses[idx]
                 cos_t, sin_t = cos_t[idx], sin_t[idx]
                 self.maps = self.maps[idx]
+                self.paths = self.paths[idx]
                 self.best = first_copy(idx, w, self.best)
                 log_w = np.full(self.n, -np.log(self.n))
             self.log_w = log_w
@@ -190,6 +193,12 @@ class ReferenceParticleFilter:
                     directions, s.fuse_order == "contacts-first",
                 )  # fmt: skip
         return pose
+
+    def smoothed(self) -> np.ndarray | None:
+        """The final highest-posterior particle's path, kept whole per particle."""
+        if not self.settings.smoothed_output or self.paths.shape[1] == 0:
+            return None
+        return self.paths[self.best].copy()
 
     def map(self) -> GridMap:
         spec = self.model.spec
