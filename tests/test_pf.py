@@ -42,6 +42,7 @@ def run_pair(log, lam, steps, **settings):
         {"n_particles": 11, "likelihood_gain": 0.3},
         {
             "n_particles": 7,
+            "free_weight": 1.0,
             "p_miss": 0.05,
             "free_reward": "penalty-only",
             "fuse_order": "contacts-first",

@@ -10,8 +10,14 @@ whisk (per :class:`~tslam.backends.base.Step`), in this order:
    particle starts at ``context.initial_pose`` (the paper's ``Psi_1^PF = Psi_1^GT``).
 2. **Weight.** The likelihood of the whisk's observations in the particle's map *before* this
    whisk is fused (the standard order): each estimated contact contributes
-   ``max(p, likelihood_floor)`` of its cell, each swept free tip point ``max(1 - p, floor)``;
-   ``log w_i += sum of logs``, then the weights are normalised.
+   ``max(p, likelihood_floor)`` of its cell, each swept free tip point ``max(1 - p, floor)``
+   raised to ``free_weight``; ``log w_i += likelihood_gain * sum of logs``, then the weights
+   are normalised. The paper does not say which observations score a particle. By default
+   (``free_weight=None``) the free points score in localisation (against the true map) and not
+   in SLAM, where only the contacts do (the free points are still fused into the maps): scored
+   against a particle's own map, free tips that pass near its blobs pull the estimate away
+   from surfaces every whisk, and full SLAM was then worse than its input on every log tried
+   (docs/particle_filter.md).
 3. **Output.** The pose of the particle with the highest normalised weight (the paper's
    highest-posterior particle), ties to the lowest index. After the last whisk,
    :meth:`ParticleFilter.smoothed` gives a second estimate: the final highest-posterior
@@ -104,8 +110,11 @@ class Settings(pydantic.BaseModel):
     overshoot_deg: float = pydantic.Field(
         3.0, gt=0, description="base rotation after contact (contact_point=deflection), degrees"
     )
-    free_weight: float = pydantic.Field(
-        1.0, ge=0, description="exponent of the free points' likelihood (0: contacts only)"
+    free_weight: float | None = pydantic.Field(
+        None,
+        ge=0,
+        description="exponent of the free points' likelihood (0: only contacts score a "
+        "particle); None: 1 in localisation, 0 in slam (measured: docs/particle_filter.md)",
     )
     free_reward: Literal["full", "penalty-only"] = pydantic.Field(
         "full", description="free points: log(1 - p), or capped at log(1 - p_prior)"
@@ -168,6 +177,7 @@ class Model:
     free_delta: int  # log-odds units added per free point (<= 0)
     blob_reach_m: float
     base: np.ndarray | None  # (ny, nx) localisation map, units, or None
+    score_free: bool = True  # False when the free points' weight is 0
 
 
 def map_centre(setting, context: RunContext) -> np.ndarray:
@@ -180,6 +190,14 @@ def map_centre(setting, context: RunContext) -> np.ndarray:
         raise TslamError("map_centre='arena' needs a log that carries its arena")
     x0, x1, y0, y1 = context.arena.bounds
     return np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0])
+
+
+def effective_free_weight(s: Settings) -> float:
+    """``free_weight``, its default resolved: the free points score a particle against the
+    given map in localisation (1) but not against its own map in SLAM (0)."""
+    if s.free_weight is not None:
+        return s.free_weight
+    return 1.0 if s.mode == "localisation" else 0.0
 
 
 def build_model(context: RunContext, s: Settings) -> Model:
@@ -204,8 +222,9 @@ def build_model(context: RunContext, s: Settings) -> Model:
     if s.free_reward == "penalty-only":
         # a free point gains nothing from known-free cells over unexplored ones (see the doc)
         log_1mp = np.minimum(log_1mp, np.log1p(-s.p_prior))
-    if s.free_weight != 1.0:
-        log_1mp = s.free_weight * log_1mp
+    free_weight = effective_free_weight(s)
+    if free_weight != 1.0:
+        log_1mp = free_weight * log_1mp
     kernel = grid.blob_kernel(
         s.r_blob, s.resolution_m, s.blob_cutoff, s.n_blob * s.blob_strength * grid.UNITS_PER_NAT
     )
@@ -220,6 +239,7 @@ def build_model(context: RunContext, s: Settings) -> Model:
         free_delta=-int(round(s.free_strength * grid.UNITS_PER_NAT)),
         blob_reach_m=s.blob_cutoff * s.r_blob + s.resolution_m,
         base=base,
+        score_free=free_weight > 0,
     )
 
 
@@ -414,6 +434,8 @@ class ParticleFilter:
         s, m = self.settings, self.model
         if self.n == 1:
             return None
+        if not m.score_free:  # every free point would add log(1) = 0
+            free = free[:0]
         loglik = self.grids.log_likelihood(
             self.poses, contacts, free, m.log_p, m.log_1mp, self._trig, free_group_size(step),
             s.p_miss,

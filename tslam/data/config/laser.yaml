@@ -58,6 +58,7 @@ backends:
     n_blob: 1
     blob_strength: 1.0
     free_strength: 0.4
+    free_weight: 1.0        # free beam points score too (the whisker default, 0, is for touch)
     likelihood_floor: 0.05
   # The pose graph on scan-matched odometry factors, loop closures at laser scale: keyframes
   # every 40 scans, submaps of 40 scans matched against +-30 scans around an earlier keyframe
