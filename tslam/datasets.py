@@ -10,6 +10,7 @@ relations are found beside it by name (``intel.relations`` beside ``intel.clf.bz
 from __future__ import annotations
 
 import logging
+import math
 import os
 from pathlib import Path
 
@@ -30,12 +31,16 @@ SIMULATED = {
     "cluttered-arena": dict(
         arena="cluttered-arena", array="shrewbot", behaviour="attention", n_whisks=2857, seed=2013
     ),
+    # Wall following starts beside the wall, facing along it with the wall on the left: from
+    # the arena's centre the follower met the small cylinder first and circled it for the whole
+    # run (seed 2013: 6 % of the arena visited).
     "shrewbot-arena-wall": dict(
         arena="shrewbot-arena",
         array="shrewbot",
         behaviour="wall-following",
         n_whisks=2857,
         seed=2013,
+        start=(1.38, 0.0, -math.pi / 2),
     ),
 }
 
