@@ -53,7 +53,9 @@ odometry_relative_sigma            0.063 - 0.077,    the paper's 7 %, 9 %, 4 % (
                                    0.081 - 0.099,
                                    0.036 - 0.044
 odometry_aligned_error_m           0.4 - 3.0         the paper's 1.26 m (section III-A)
-contact_error_m median             0.005 - 0.06      the tip lies beyond the true contact
+contact_error_m median             0.0005 - 0.03     a wall is touched by the tip (estimate =
+                                                     contact up to the angle noise); shafts on
+                                                     corners and cylinders fall short of the tip
 =================================  ================  ============================================
 
 :func:`check_ranges` lists the statistics outside those ranges.
@@ -86,7 +88,7 @@ DEFAULT_RANGES: dict = {
     ],
     "odometry_relative_sigma": [(0.063, 0.077), (0.081, 0.099), (0.036, 0.044)],
     "odometry_aligned_error_m": (0.4, 3.0),
-    "contact_error_m": [(0.005, 0.06), None],
+    "contact_error_m": [(0.0005, 0.03), None],
 }
 
 
