@@ -17,9 +17,13 @@ the paper's section III):
   20 mm of a true surface and within reach of the path are darker than p_prior on average and
   swept free interior cells lighter.
 
-Each of localisation and slam runs twice: with the paper's settings (the defaults) and with the
-settings ``SELECTED`` below, chosen on two *other* simulated logs (simulator seeds 7 and 8,
-2857 whisks, one filter seed, N_P = 100; see docs/particle_filter.md), never on this log.
+Each of localisation and slam runs twice. Localisation: with the defaults (the paper's
+settings) and with the settings ``SELECTED`` below, chosen on two *other* simulated logs
+(``shrewbot-arena@7`` and ``@8``, 2857 whisks each; see docs/particle_filter.md), never on this
+log. SLAM: with the defaults (only the contacts score a particle) and with the free points
+scored too (``FREE_SCORED``, the other reading of the paper). Every run reports the
+online output (the highest-posterior particle at each whisk, the paper's) and the smoothed one
+(the final best particle's own path); the pass criteria are applied to the online output.
 
 Writes ``benchmarks/results/bench_pf_accuracy.json`` with every run's metrics.
 """
@@ -39,13 +43,15 @@ import numpy as np
 RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 LOG = "shrewbot-arena"
 SELECTED = {
-    # localisation: a one-cell feather instead of +-50 mm (the paper also chose its feathering
-    # for localisation performance, on its own robot)
-    "localisation": {"feather_m": 0.0125},
-    # slam: robust swept-arc term, free points only penalised, an 8 m map so that drift does not
-    # carry the particles off their maps
-    "slam": {"p_miss": 0.05, "free_reward": "penalty-only", "extent_m": 8.0},
+    # Chosen on two *other* simulated logs (shrewbot-arena@7 and @8: simulator seeds 7 and 8),
+    # 5 filter seeds each, never on this log (docs/particle_filter.md, "Selected settings"): a
+    # whisk's whole likelihood tempered to the power 0.2 (its ~60 points are not independent
+    # observations) and resampling on low N_eff; the paper's map and all else unchanged.
+    "localisation": {"likelihood_gain": 0.2, "resample": "neff"},
 }
+#: The other reading of the paper for SLAM: the free points score a particle too (the default
+#: before; on the tuning logs it made full SLAM worse than its input on every run).
+FREE_SCORED = {"free_weight": 1.0}
 
 
 def unaligned_error(res) -> np.ndarray:
@@ -63,6 +69,7 @@ def localisation(seeds, extra=None) -> dict:
         rows.append({
             "seed": s, "E_m": res.metrics["E_m"], "E_in_m": res.metrics["E_in_m"],
             "omega": res.metrics["omega"], "zeta_1800s": res.metrics["zeta_1800s"],
+            "E_m_smoothed": res.metrics_smoothed["E_m"],
             "max_unaligned_error_m": float(err.max()),
             "median_unaligned_error_m": float(np.median(err)),
             "ms_per_step_median": res.timing["ms_per_step_median"],
@@ -89,15 +96,17 @@ def slam(seeds, n_particles, extra=None) -> dict:
     rows = []
     for s in seeds:
         res = run(LOG, "pf", {"n_particles": n_particles, **(extra or {})}, 1.0, seed=s)
-        m = res.metrics
+        m, sm = res.metrics, res.metrics_smoothed
         rows.append({
             "seed": s, "omega": m["omega"], "zeta_1800s": m["zeta_1800s"], "E_m": m["E_m"],
             "E_in_m": m["E_in_m"], "omega_last": m["omega_last"],
+            "omega_smoothed": sm["omega"], "zeta_1800s_smoothed": sm["zeta_1800s"],
             "ms_per_step_median": res.timing["ms_per_step_median"],
             "total_s": res.timing["total_s"],
         })  # fmt: skip
         print(f"  slam seed {s}: Omega {m['omega']:.3f} zeta {m['zeta_1800s']:.3f} "
-              f"E {m['E_m']:.3f} m (input {m['E_in_m']:.3f} m)", flush=True)  # fmt: skip
+              f"E {m['E_m']:.3f} m (input {m['E_in_m']:.3f} m); smoothed Omega "
+              f"{sm['omega']:.3f} zeta {sm['zeta_1800s']:.3f}", flush=True)  # fmt: skip
     om = np.array([r["omega"] for r in rows])
     ze = np.array([r["zeta_1800s"] for r in rows])
     both = int(np.sum((om < 1) & (ze < 1)))
@@ -112,6 +121,10 @@ def slam(seeds, n_particles, extra=None) -> dict:
         "n_omega_below_1": int(np.sum(om < 1)),
         "n_zeta_below_1": int(np.sum(ze < 1)),
         "n_both_below_1": both,
+        "omega_smoothed_median": float(np.median([r["omega_smoothed"] for r in rows])),
+        "n_both_below_1_smoothed": int(
+            sum(r["omega_smoothed"] < 1 and r["zeta_1800s_smoothed"] < 1 for r in rows)
+        ),
         "pass": bool(both >= int(np.ceil(0.9 * len(rows)))),
     }
 
@@ -166,15 +179,15 @@ def main(argv=None) -> int:
     if "mapping" in which:
         out["mapping"] = mapping()
     if "localisation" in which:
-        print("localisation, paper settings")
+        print("localisation, default settings")
         out["localisation"] = localisation(args.seeds)
         print(f"localisation, selected settings {SELECTED['localisation']}")
         out["localisation_selected"] = localisation(args.seeds, SELECTED["localisation"])
     if "slam" in which:
-        print("slam, paper settings")
+        print("slam, default settings (contacts score)")
         out["slam"] = slam(args.seeds, args.particles)
-        print(f"slam, selected settings {SELECTED['slam']}")
-        out["slam_selected"] = slam(args.seeds, args.particles, SELECTED["slam"])
+        print(f"slam, free points scored too {FREE_SCORED}")
+        out["slam_free_scored"] = slam(args.seeds, args.particles, FREE_SCORED)
     out["seconds"] = time.perf_counter() - start
     for k in [k for k in out if isinstance(out[k], dict) and "pass" in out[k]]:
         extra = ""
@@ -189,6 +202,7 @@ def main(argv=None) -> int:
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = RESULTS / "bench_pf_accuracy.json"
     previous = json.loads(path.read_text()) if path.exists() else {}
+    previous.pop("slam_selected", None)  # a condition of an earlier version of this script
     previous.update(out)  # a partial run (--only) keeps the other conditions' last results
     path.write_text(json.dumps(previous, indent=2) + "\n")
     print(f"wrote {path}")
