@@ -17,7 +17,8 @@ zeta (30 min), loops added/rejected, wall-clock per whisk (median, p95; ``tslam.
 timing), total wall-clock and CPU time (``time.process_time``) of the run. Targets: smoothed
 Omega median <= 0.3 and never > 1; median <= 5 ms per whisk; whole log <= 20 s on one core.
 Timing on a shared machine is inflated by contention; the load average is recorded. The
-figure of the default log goes to ``docs/img/graph_backend.png``.
+figure of the default log goes to ``docs/img/graph_backend.png`` (only with the default
+settings, so that a run with ``--settings`` leaves the documented figure alone).
 """
 
 from __future__ import annotations
@@ -80,7 +81,7 @@ def one(seed: int, settings: dict, max_steps: int | None) -> tuple[dict, object]
 def _one_row(job) -> dict:
     seed, settings, max_steps = job
     row, result = one(seed, settings, max_steps)
-    if seed == DEFAULT_SEED and max_steps is None:
+    if seed == DEFAULT_SEED and max_steps is None and not settings:  # the docs' figure: defaults
         from tslam.report.graph_plot import save_graph_figure
 
         save_graph_figure(result, FIGURE)
