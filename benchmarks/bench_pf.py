@@ -11,8 +11,10 @@ instead of the filter) gives the baseline RSS that the imports and the log cost.
 medians but counted in the totals. Each N_P runs twice: with the defaults (a 4 m map) and with
 an 8 m x 8 m map (640 x 640 cells of 12.5 mm; the memory case at N_P = 100): map storage bytes (live shared tiles, their counts and the tile tables,
 :meth:`tslam.grid.SharedGrids.storage_bytes`, peak over the run) beside what N_P unshared int16
-maps would take. Timings on a shared machine are inflated by contention: the load average is
-recorded with each run. Writes ``benchmarks/results/bench_pf.json``.
+maps would take. The largest N_P runs again with other tile sides (``--tiles``; default tiles
+are 64 cells): the same maths, so the same poses and maps, at another cost. Timings on a shared
+machine are inflated by contention: the load average is recorded with each run. Writes
+``benchmarks/results/bench_pf.json``.
 """
 
 from __future__ import annotations
@@ -94,6 +96,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--particles", type=int, nargs="*", default=[100, 400, 468])
     parser.add_argument("--log", default="shrewbot-arena")
+    parser.add_argument(
+        "--tiles", type=int, nargs="*", default=[16, 32], help="other tile sides (default 64)"
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
@@ -113,11 +118,17 @@ def main(argv=None) -> int:
             }
         )
     for n in args.particles:
-        # the default run's particles drift off the 4 m map (then steps are cheap): on an 8 m map
-        # they stay on it, so this is the representative cost
+        # the 8 m x 8 m map: the brief's memory case at N_P = 100
         configs.append({
             "case": f"slam N_P={n}, 8 m map", "log": args.log, "method": "pf",
             "settings": {"n_particles": n, "extent_m": 8.0},
+        })  # fmt: skip
+    n_top = max(args.particles)
+    for tile in args.tiles:
+        # the same run with other tile sides (the maths is the same: the same poses and maps)
+        configs.append({
+            "case": f"slam N_P={n_top}, tiles {tile}", "log": args.log, "method": "pf",
+            "settings": {"n_particles": n_top, "tile_cells": tile},
         })  # fmt: skip
     rows = [run_child(c) for c in tqdm(configs, desc="bench_pf", unit="run")]
     baseline = rows[0]["peak_rss_mb"]

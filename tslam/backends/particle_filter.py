@@ -146,7 +146,12 @@ class Settings(pydantic.BaseModel):
     extent_m: float = pydantic.Field(4.0, gt=0, description="map side, m")
     resolution_m: float = pydantic.Field(0.0125, gt=0, description="cell side, m")
     map_centre: Literal["auto", "arena", "initial-pose"] | tuple[float, float] = "auto"
-    tile_cells: int = pydantic.Field(16, ge=1, le=1024, description="shared tile side, cells")
+    tile_cells: int = pydantic.Field(
+        64,
+        ge=1,
+        le=1024,
+        description="shared tile side, cells (64: 0.8 m; benchmarks/bench_pf.py measures 8-64)",
+    )
     feather_m: float = pydantic.Field(0.05, gt=0, description="localisation map feathering, m")
     p_solid: float = pydantic.Field(0.9, gt=0, lt=1, description="localisation map, in solid")
     solid_depth_m: float | None = pydantic.Field(
