@@ -1,9 +1,10 @@
 """The physics of one whisk, and of moving the head between whisks, in 2-D (SPEC sections 2-3).
 
 A whisk (the paper's section II-A): the head is still at ``pose``; every whisker sweeps its angle
-``a`` from ``-sweep`` to ``+sweep`` about its rest yaw and stops at its first contact (active
-touch). The floor projection of whisker ``i`` at angle ``a`` is the segment from its base
-``b_i`` to ``b_i + l_i (cos(rest_i + a), sin(rest_i + a))``, ``l_i`` the floor length. Contact is
+``a`` from ``-sweep`` (retracted) to ``+sweep`` (protracted) and stops at its first contact
+(active touch). The floor projection of whisker ``i`` at angle ``a`` is the segment from its base
+``b_i`` to ``b_i + l_i (cos(y), sin(y))``, ``y = rest_i + p_i a``, ``l_i`` the floor length and
+``p_i`` the array's protraction sign (-1 on the left), so both sides sweep from back to front. Contact is
 computed exactly against the arena (:meth:`tslam.robot.arena.Arena.first_hit`): the sweep is
 sampled at ``n_samples`` angles, the first sample whose shaft enters solid space brackets the
 contact, and ``n_rounds`` rounds of ``n_refine`` samples inside the bracket narrow it to
