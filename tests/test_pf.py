@@ -259,6 +259,15 @@ def test_diagnostics_report_storage(short_log):
     d = pf.diagnostics()
     assert d["n_steps"] == 60 and d["n_resamples"] == 60
     assert 0 < d["map_storage_bytes"] <= d["map_storage_bytes_peak"] < d["map_unshared_bytes"]
+    assert d["free_weight"] == 0.0  # the default resolved for SLAM
+
+
+def test_the_free_weight_default_depends_on_the_mode():
+    from tslam.backends.particle_filter import Settings, effective_free_weight
+
+    assert effective_free_weight(Settings(mode="slam")) == 0.0
+    assert effective_free_weight(Settings(mode="localisation")) == 1.0
+    assert effective_free_weight(Settings(mode="slam", free_weight=0.5)) == 0.5
 
 
 def test_mapping_warns_when_lambda_is_not_zero(short_log, caplog):

@@ -523,6 +523,7 @@ class ParticleFilter:
         parents = np.asarray(self._parents) if self._parents else np.array([self.n])
         return {
             "mode": self.settings.mode,
+            "free_weight": effective_free_weight(self.settings),  # the default resolved
             "n_particles_run": self.n,
             "n_steps": self._n_steps,
             "n_resamples": self._n_resamples,
