@@ -11,6 +11,8 @@ from tslam.geometry import compose
 
 
 class Backend:
+    deterministic = True  # no random numbers: a sweep runs one realisation of it
+
     def __init__(self, context, rng):
         self.pose = np.array(context.initial_pose, dtype=float)
 

@@ -97,7 +97,8 @@ def test_tslam_bench_runs_the_baselines_beside_ours(short_log, tmp_path, capsys)
     for r in records:
         counts[r["method"]] = counts.get(r["method"], 0) + 1
         assert r["status"] == "ok", r.get("error")
-    assert counts == {"dead-reckoning": 2, "pf": 2, ICP: 4, "baselines.dead_reckoning:Backend": 2}
+    # the two dead reckonings are deterministic: one realisation each
+    assert counts == {"dead-reckoning": 1, "pf": 2, ICP: 4, "baselines.dead_reckoning:Backend": 1}
     icp = [r for r in records if r["method"] == ICP]
     assert sorted(r["result"]["settings"]["window"] for r in icp) == [10, 10, 50, 50]
     assert all(json.loads((out / r["folder"] / "result.json").read_text()) for r in records)

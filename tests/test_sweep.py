@@ -90,8 +90,10 @@ def spec(env, out, **kw):
 
 def test_expansion_is_deterministic_and_applies_each_key_to_the_methods_that_have_it(env):
     tasks = sweep.expand(spec(env, "x"))
-    # dead-reckoning: 2 noise levels; Noisy: 2 noise levels x 2 jitters; 3 realisations
-    assert len(tasks) == 3 * (2 + 4)
+    # dead-reckoning (deterministic: realisation 0 only): 2 noise levels; Noisy: 2 noise levels
+    # x 2 jitters, 3 realisations
+    assert len(tasks) == 2 + 3 * 4
+    assert {t.realisation for t in tasks if t.method == "dead-reckoning"} == {0}
     assert [t.run_id for t in tasks] == [t.run_id for t in sweep.expand(spec(env, "y"))]
     assert len({t.run_id for t in tasks}) == len(tasks)
     assert [t.index for t in tasks] == list(range(len(tasks)))
@@ -127,14 +129,16 @@ def test_aliases_and_yaml_spec_match_the_options(env, tmp_path):
     assert from_file.identity() == from_args.identity()
     assert from_file.out == str(tmp_path / "o")
     tasks = sweep.expand(from_args)
-    assert sorted(t.settings.get("n_particles", 0) for t in tasks) == [0, 0, 8, 8, 16, 16]
+    # dead reckoning is deterministic: one realisation of it, two of pf at each N_P
+    assert sorted(t.settings.get("n_particles", 0) for t in tasks) == [0, 8, 8, 16, 16]
 
 
 def test_the_shipped_sweep_file_expands_to_the_paper_grid():
     spec = sweep.load_spec_file(REPO / "benchmarks" / "sweeps" / "paper_fig4.yaml")
     tasks = sweep.expand(spec, check_logs=False)
     pf = [t for t in tasks if t.method == "pf"]
-    assert len(pf) == 10 * 4 * 4 and len(tasks) - len(pf) == 10 * 4
+    # dead reckoning is deterministic: its 4 noise levels once, not once per realisation
+    assert len(pf) == 10 * 4 * 4 and len(tasks) - len(pf) == 4
     assert Path(spec.out).resolve() == (REPO / "out" / "fig4").resolve()
 
 
@@ -191,8 +195,8 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(env, tmp_path):
 
     s = spec(env, tmp_path, methods=["sweep_helpers:Failing", "dead-reckoning"], grid={})
     outcome = sweep.run_sweep(s, client=env["client"], on_record=on_record)
-    assert (outcome.n_ok, outcome.n_failed) == (3, 3)
-    assert seen == [(i + 1, True) for i in range(6)]
+    assert (outcome.n_ok, outcome.n_failed) == (1, 3)  # dead reckoning runs once
+    assert seen == [(i + 1, True) for i in range(4)]
     records = sweep.read_store(tmp_path)
     failed = [r for r in records if r["status"] == "failed"]
     assert {r["method"] for r in failed} == {"sweep_helpers:Failing"}
@@ -202,10 +206,10 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(env, tmp_path):
     assert all((tmp_path / r["folder"] / "result.json").exists() for r in ok)
     # running again skips everything; --retry-failed runs the failures again
     again = sweep.run_sweep(s, client=env["client"])
-    assert (again.n_skipped, again.n_ok + again.n_failed) == (6, 0)
+    assert (again.n_skipped, again.n_ok + again.n_failed) == (4, 0)
     retried = sweep.run_sweep(s, client=env["client"], retry_failed=True)
-    assert (retried.n_skipped, retried.n_failed) == (3, 3)
-    assert len(sweep.read_store(tmp_path)) == 6
+    assert (retried.n_skipped, retried.n_failed) == (1, 3)
+    assert len(sweep.read_store(tmp_path)) == 4
 
 
 def test_an_unavailable_method_can_be_recorded_as_failed_instead(env, tmp_path):
@@ -218,7 +222,7 @@ def test_an_unavailable_method_can_be_recorded_as_failed_instead(env, tmp_path):
     with pytest.raises(UsageError, match="no_such_module"):
         sweep.expand(s)
     outcome = sweep.run_sweep(s, client=env["client"], unavailable="record")
-    assert (outcome.n_ok, outcome.n_failed) == (6, 6)
+    assert (outcome.n_ok, outcome.n_failed) == (2, 6)  # dead reckoning: once per noise level
     errors = {r["error"] for r in sweep.read_store(tmp_path) if r["status"] == "failed"}
     assert len(errors) == 1 and "cannot import module 'no_such_module'" in errors.pop()
 
@@ -226,7 +230,7 @@ def test_an_unavailable_method_can_be_recorded_as_failed_instead(env, tmp_path):
 def test_same_sweep_twice_gives_identical_tables_and_seeds_matter(env, tmp_path):
     a = sweep.run_sweep(spec(env, tmp_path / "a"), client=env["client"])
     b = sweep.run_sweep(spec(env, tmp_path / "b"), client=env["client"])
-    assert a.n_ok == b.n_ok == 18
+    assert a.n_ok == b.n_ok == 2 + 12  # dead reckoning once per noise level, Noisy 3 times
     ta = tables.sweep_table(tmp_path / "a", fmt="csv", timing=False)
     assert ta == tables.sweep_table(tmp_path / "b", fmt="csv", timing=False)
     assert "ms_per_step" in tables.sweep_table(tmp_path / "a", fmt="csv")
@@ -313,7 +317,7 @@ def test_the_demo_job_writes_a_table_and_figures_and_records_what_failed(env, tm
 def test_two_sweeps_never_write_one_store_at_once(env, tmp_path):
     import fcntl
 
-    s = spec(env, tmp_path, methods=["dead-reckoning"], grid={})
+    s = spec(env, tmp_path, methods=["sweep_helpers:Noisy"], grid={})
     sweep.run_sweep(s, client=env["client"])
     with open(tmp_path / sweep.LOCK_FILE, "a") as fh:  # as a running sweep holds it
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)

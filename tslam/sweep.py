@@ -22,6 +22,9 @@ Seeds: realisation ``r`` of every method and grid point runs with the same seed,
 reduced to a 63-bit integer; so methods and parameter points are compared on common random
 numbers, and realisations differ from each other.
 
+A back-end whose class sets ``deterministic = True`` (dead reckoning, the pose graph: they draw
+no random numbers) runs realisation 0 only: its other realisations would repeat its numbers.
+
 Resume: running the same spec into the same folder skips every run already in the store; a
 half-written last line (a sweep killed while writing) is dropped first.
 """
@@ -352,6 +355,8 @@ def expand(spec: SweepSpec, check_logs: bool = True, unavailable: str = "error")
         seed = _run_seed(spec.seed, r)
         for log_name in spec.logs:
             for method in spec.methods:
+                if r > 0 and getattr(classes[method], "deterministic", False):
+                    continue  # the same numbers whatever the seed: one realisation is all
                 keys = [
                     k for k in grid if k in RUN_KEYS or (fields[method] and k in fields[method])
                 ]

@@ -12,6 +12,8 @@ from tslam.backends.base import RunContext, Step
 class DeadReckoning:
     """Integrates the input odometry from the initial pose; ignores the sensors."""
 
+    deterministic = True  # no random numbers: a sweep runs one realisation
+
     class Settings(pydantic.BaseModel):
         model_config = pydantic.ConfigDict(extra="forbid")
 

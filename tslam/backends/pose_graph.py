@@ -200,6 +200,7 @@ class PoseGraph:
     """The ``graph`` back-end (module doc)."""
 
     Settings = Settings
+    deterministic = True  # no random numbers: a sweep runs one realisation
 
     def __init__(self, context: RunContext, rng: np.random.Generator, **settings):
         self.s = Settings(**settings)
