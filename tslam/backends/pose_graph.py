@@ -510,7 +510,12 @@ class PoseGraph:
 
     def _add(self, loop: Loop) -> None:
         robust = None if self.s.robust_kernel == "none" else self.s.robust_kernel
-        loop.factor = self.opt.add_factor(
+        loop.factor = self._add_loop_factor(self.opt, loop, robust)
+        loop.status = "added"
+
+    def _add_loop_factor(self, opt, loop: Loop, robust) -> int:
+        """``loop`` as a between factor of ``opt`` (online or batch), with its kernel."""
+        return opt.add_factor(
             loop.j,
             loop.k,
             loop.z,
@@ -518,7 +523,6 @@ class PoseGraph:
             robust=robust,
             robust_param=self.s.robust_param,
         )
-        loop.status = "added"
 
     def _expire(self) -> None:
         now = len(self._keyframes)
@@ -608,17 +612,7 @@ class PoseGraph:
             batch.add_factor(
                 i - 1, i, self._odometry[i], sigmas=self._sigmas[i - 1], known_inlier=True
             )
-        index = [
-            batch.add_factor(
-                lp.j,
-                lp.k,
-                lp.z,
-                information=lp.information,
-                robust=robust,
-                robust_param=self.s.robust_param,
-            )
-            for lp in loops
-        ]
+        index = [self._add_loop_factor(batch, lp, robust) for lp in loops]
         return batch, index
 
     def poses(self) -> np.ndarray:
