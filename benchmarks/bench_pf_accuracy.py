@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_pf_accuracy.py                  # all three, seeds 0-9
     .venv/bin/python benchmarks/bench_pf_accuracy.py --only slam --seeds 0 1
+    .venv/bin/python benchmarks/bench_pf_accuracy.py --log shrewbot-arena@7 --only slam --settings '{"free_weight": 1}'  # tuning
 
 "Seeds" here are **filter seeds on the default log** (dataset ``shrewbot-arena``, 2857 whisks,
 simulator seed 2013): the log is the same in every realisation, the filter's random numbers
@@ -58,13 +59,13 @@ def unaligned_error(res) -> np.ndarray:
     return np.hypot(*(res.poses[:, :2] - res.ground_truth[:, :2]).T)
 
 
-def localisation(seeds, extra=None) -> dict:
+def localisation(seeds, extra=None, log=LOG) -> dict:
     from tslam.run import run
 
     rows = []
     for s in seeds:
         settings = {"mode": "localisation", "n_particles": 100, **(extra or {})}
-        res = run(LOG, "pf", settings, 1.0, seed=s)
+        res = run(log, "pf", settings, 1.0, seed=s)
         err = unaligned_error(res)
         rows.append({
             "seed": s, "E_m": res.metrics["E_m"], "E_in_m": res.metrics["E_in_m"],
@@ -90,12 +91,12 @@ def localisation(seeds, extra=None) -> dict:
     }
 
 
-def slam(seeds, n_particles, extra=None) -> dict:
+def slam(seeds, n_particles, extra=None, log=LOG) -> dict:
     from tslam.run import run
 
     rows = []
     for s in seeds:
-        res = run(LOG, "pf", {"n_particles": n_particles, **(extra or {})}, 1.0, seed=s)
+        res = run(log, "pf", {"n_particles": n_particles, **(extra or {})}, 1.0, seed=s)
         m, sm = res.metrics, res.metrics_smoothed
         rows.append({
             "seed": s, "omega": m["omega"], "zeta_1800s": m["zeta_1800s"], "E_m": m["E_m"],
@@ -165,12 +166,45 @@ def mapping() -> dict:
     return out
 
 
+def explore(args) -> int:
+    """A tuning run: the chosen conditions with ``--settings`` on ``--log``; nothing written.
+    The selections in ``SELECTED`` and the SLAM default were made with runs like
+    ``--log shrewbot-arena@8 --only slam --seeds 0 1 2 3 4 5 --settings '{"free_weight": 0}'``."""
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
+    logging.basicConfig(level=logging.ERROR)
+    log = args.log or LOG
+    extra = json.loads(args.settings or "{}")
+    for which in args.only or ["localisation", "slam"]:
+        if which == "localisation":
+            r = localisation(args.seeds, extra, log)
+            e_s = np.median([row["E_m_smoothed"] for row in r["rows"]])
+            print(f"{log} localisation {extra}: E median {r['E_m_median'] * 1e3:.1f} mm "
+                  f"(smoothed {e_s * 1e3:.1f} mm), over 0.3 m in {len(r['seeds_lost_track'])}"
+                  f"/{len(r['rows'])}")  # fmt: skip
+        elif which == "slam":
+            r = slam(args.seeds, args.particles, extra, log)
+            print(f"{log} slam N_P={args.particles} {extra}: Omega median "
+                  f"{r['omega_median']:.2f} (smoothed {r['omega_smoothed_median']:.2f}), both "
+                  f"< 1 in {r['n_both_below_1']}/{len(r['rows'])} (smoothed "
+                  f"{r['n_both_below_1_smoothed']})")  # fmt: skip
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, nargs="*", default=list(range(10)))
     parser.add_argument("--only", choices=["localisation", "slam", "mapping"], nargs="*")
     parser.add_argument("--particles", type=int, default=468, help="N_P for slam")
+    parser.add_argument(
+        "--log",
+        default=None,
+        help="another log (e.g. the tuning logs shrewbot-arena@7, @8); with --settings, runs "
+        "only the conditions named by --only, prints, and writes nothing",
+    )
+    parser.add_argument("--settings", default=None, help="pf settings as JSON (see --log)")
     args = parser.parse_args(argv)
+    if args.log is not None or args.settings is not None:
+        return explore(args)
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     logging.basicConfig(level=logging.ERROR)
     which = args.only or ["mapping", "localisation", "slam"]
