@@ -154,3 +154,35 @@ def test_observed_information_keeps_only_the_informative_directions():
     assert n_all == 3
     _, none = pose_graph._observed_information(np.linalg.inv(match_cov), prior, gain=100.0)
     assert none == 0
+
+
+def test_odometry_covariance_is_dead_reckonings_first_order_covariance():
+    """The O(1) prefix-sum covariance equals the plain sum over the steps, and its heading part
+    matches Monte Carlo dead reckoning with heading noise only (first order, small sigma)."""
+    truth, odo, steps = loop_log(n_laps=1)
+    be, _, _ = run_backend(steps[:120], truth)
+    sig, dr = np.asarray(be._sigmas), np.asarray(be._dr)
+    for j, k in [(0, 119), (10, 40), (57, 58), (33, 101)]:
+        rel = geometry.ominus(dr[j + 1 : k + 1], dr[j])
+        lever = rel[-1, :2] - rel[:, :2]
+        perp = np.c_[-lever[:, 1], lever[:, 0]]
+        v = sig[j:k, 2] ** 2
+        plain = np.zeros((3, 3))
+        plain[:2, :2] = np.eye(2) * np.sum(sig[j:k, :2] ** 2) / 2 + (v[:, None, None] * (
+            perp[:, :, None] * perp[:, None, :])).sum(0)  # fmt: skip
+        plain[2, 2] = v.sum()
+        plain[:2, 2] = plain[2, :2] = v @ perp
+        np.testing.assert_allclose(be._odometry_covariance(j, k), plain, rtol=1e-9, atol=1e-15)
+
+    # Monte Carlo: heading noise only, 20000 dead reckonings of steps 10..40
+    rng = np.random.default_rng(1)
+    j, k, s_th = 10, 40, 0.004
+    inc = np.asarray(odo[j + 1 : k + 1])
+    poses = np.zeros((20000, 3))
+    for d in inc:
+        noisy = d + np.c_[np.zeros((len(poses), 2)), rng.normal(0, s_th, len(poses))]
+        poses = geometry.compose(poses, noisy)
+    mc = np.cov(np.c_[poses[:, :2], poses[:, 2]].T)
+    first = be._odometry_covariance(j, k) * (s_th / SIGMA[2]) ** 2
+    first[:2, :2] -= np.eye(2) * np.sum(SIGMA[:2] ** 2) / 2 * (k - j) * (s_th / SIGMA[2]) ** 2
+    np.testing.assert_allclose(mc, first, rtol=0.1, atol=1e-6)

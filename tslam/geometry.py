@@ -48,9 +48,18 @@ def _poses(p) -> np.ndarray:
     return p
 
 
+def _last_axis(parts) -> np.ndarray:
+    """``np.stack(parts, -1)``, without its overhead for scalars (the hot single-pose case)."""
+    if np.ndim(parts[0]) == 0:
+        return np.array(parts, dtype=float)
+    return np.stack(parts, -1)
+
+
 def rotation_matrix(theta) -> np.ndarray:
     """Rotation matrices of shape ``(..., 2, 2)`` for angles of shape ``(...)``."""
     c, s = np.cos(theta), np.sin(theta)
+    if np.ndim(c) == 0:
+        return np.array([[c, -s], [s, c]], dtype=float)
     return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
 
 
@@ -60,7 +69,7 @@ def compose(a, d) -> np.ndarray:
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = a[..., 0] + c * d[..., 0] - s * d[..., 1]
     y = a[..., 1] + s * d[..., 0] + c * d[..., 1]
-    return np.stack([x, y, wrap_angle(a[..., 2] + d[..., 2])], -1)
+    return _last_axis([x, y, wrap_angle(a[..., 2] + d[..., 2])])
 
 
 def inverse(a) -> np.ndarray:
@@ -69,7 +78,7 @@ def inverse(a) -> np.ndarray:
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = -c * a[..., 0] - s * a[..., 1]
     y = s * a[..., 0] - c * a[..., 1]
-    return np.stack([x, y, wrap_angle(-a[..., 2])], -1)
+    return _last_axis([x, y, wrap_angle(-a[..., 2])])
 
 
 def ominus(b, a) -> np.ndarray:
@@ -77,7 +86,7 @@ def ominus(b, a) -> np.ndarray:
     a, b = _poses(a), _poses(b)
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy, wrap_angle(b[..., 2] - a[..., 2])], -1)
+    return _last_axis([c * dx + s * dy, -s * dx + c * dy, wrap_angle(b[..., 2] - a[..., 2])])
 
 
 def between(a, b) -> np.ndarray:
@@ -92,7 +101,7 @@ def transform_points(pose, points) -> np.ndarray:
     c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
     x = pose[..., 0] + c * points[..., 0] - s * points[..., 1]
     y = pose[..., 1] + s * points[..., 0] + c * points[..., 1]
-    return np.stack([x, y], -1)
+    return _last_axis([x, y])
 
 
 def integrate(initial, increments) -> np.ndarray:

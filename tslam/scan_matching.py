@@ -33,9 +33,10 @@ A pose ``(x, y, theta)`` here maps source points into the reference frame:
 
 from __future__ import annotations
 
-import heapq
+import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from scipy import ndimage, spatial
 
@@ -220,7 +221,6 @@ def correlative_search(
     levels: int = 4,
     distinct_xy: float = 0.05,
     distinct_theta: float = 0.1,
-    batch: int = 64,
     runner_up: bool = True,
 ) -> SearchResult:
     """Exact grid search of ``initial (+/-) (search_xy, search_xy, search_theta)``.
@@ -259,13 +259,9 @@ def correlative_search(
     pad = width + 2
     fine = np.zeros((ny + 2 * pad + size, nx + 2 * pad + size))
     fine[pad : pad + ny, pad : pad + nx] = ref.field
-    upper, lower = [fine], [fine]
-    for level in range(1, top + 1):
-        b = 1 << level
-        # [iy, ix] -> max (min) of fine over [iy, iy + b) x [ix, ix + b)
-        upper.append(ndimage.maximum_filter(fine, size=b, origin=-(b // 2), mode="constant"))
-        if free is not None:
-            lower.append(ndimage.minimum_filter(fine, size=b, origin=-(b // 2), mode="constant"))
+    # upper[l][iy, ix] = max (lower: min) of fine over [iy, iy + 2^l) x [ix, ix + 2^l)
+    upper = _pyramid(fine, top, True)
+    lower = _pyramid(fine, top, False) if free is not None else upper[:1]
     hi_y, hi_x = fine.shape[0] - 1, fine.shape[1] - 1
     rot = geometry.rotation_matrix(thetas)  # (T, 2, 2)
 
@@ -275,73 +271,19 @@ def correlative_search(
         return np.clip(u[..., 0], 0, hi_x - width), np.clip(u[..., 1], 0, hi_y - width)
 
     bx, by = base_cells(pts)  # (T, P): cell of each point at offset (0, 0)
-    fx, fy = base_cells(free) if free is not None else (None, None)
-
-    def bounds(level, t, ox, oy):
-        """Scores (level 0) or bounds of blocks (angle index t, offsets ox, oy), all (K,)."""
-        v = upper[level][by[t] + oy[:, None], bx[t] + ox[:, None]].mean(1)
-        if free is not None:
-            v = v - free_weight * lower[level][fy[t] + oy[:, None], fx[t] + ox[:, None]].mean(1)
-        return v
-
-    t_all, oy_all, ox_all = np.meshgrid(
-        np.arange(len(thetas)), size * np.arange(n_blocks), size * np.arange(n_blocks),
-        indexing="ij",
+    if free is not None:
+        fx, fy = base_cells(free)
+    else:
+        fx = fy = np.zeros((len(thetas), 0), dtype=np.int64)
+    leaf_score, leaf_t, leaf_x, leaf_y, n_eval = _branch_and_bound(
+        upper, lower, bx, by, fx, fy, float(free_weight), n_shift, n_blocks, top,
+        bool(runner_up), n_xy, res, thetas, float(distinct_xy), float(distinct_theta),
     )  # fmt: skip
-    t_all, oy_all, ox_all = t_all.ravel(), oy_all.ravel(), ox_all.ravel()
-    b0 = bounds(top, t_all, ox_all, oy_all)
-    # Depth first (deepest level, then best bound) so that leaves come early and prune.
-    heap = [(top, -b0[i], int(t_all[i]), int(ox_all[i]), int(oy_all[i])) for i in range(len(b0))]
-    heapq.heapify(heap)
-    leaf_score: list[np.ndarray] = []
-    leaf_pose: list[np.ndarray] = []
-    best_score, best_pose, second = -np.inf, np.full(3, np.nan), -np.inf
-    n_eval = 0
-
-    def poses_of(t, ox, oy):
-        return np.column_stack([x0 + (ox - n_xy) * res, y0 + (oy - n_xy) * res, thetas[t]])
-
-    if top == 0:
-        leaf_score.append(b0)
-        leaf_pose.append(poses_of(t_all, ox_all, oy_all))
-        heap = []
-        n_eval = len(b0)
-    while heap:
-        level = heap[0][0]
-        threshold = min(best_score, second) if runner_up else best_score
-        nodes = []
-        while heap and heap[0][0] == level and len(nodes) < batch:
-            nd = heapq.heappop(heap)
-            if -nd[1] > threshold:
-                nodes.append(nd[2:])
-        if not nodes:
-            continue
-        half = 1 << (level - 1)
-        sel = np.array(nodes, dtype=np.int64)
-        kids = np.concatenate([sel + (0, dx, dy) for dx in (0, half) for dy in (0, half)])
-        kids = kids[(kids[:, 1] < n_shift) & (kids[:, 2] < n_shift)]
-        v = bounds(level - 1, kids[:, 0], kids[:, 1], kids[:, 2])
-        if level - 1 == 0:
-            n_eval += len(v)
-            poses = poses_of(kids[:, 0], kids[:, 1], kids[:, 2])
-            leaf_score.append(v)
-            leaf_pose.append(poses)
-            k = int(np.argmax(v))
-            if v[k] > best_score:
-                best_score, best_pose = float(v[k]), poses[k]
-                scores, all_poses = np.concatenate(leaf_score), np.vstack(leaf_pose)
-                second = _second_distinct(scores, all_poses, best_pose, distinct_xy, distinct_theta)
-            else:
-                far = _distinct_mask(poses, best_pose, distinct_xy, distinct_theta)
-                if far.any():
-                    second = max(second, float(v[far].max()))
-            continue
-        keep = np.flatnonzero(v > threshold)
-        for i in keep:
-            heapq.heappush(
-                heap, (level - 1, -v[i], int(kids[i, 0]), int(kids[i, 1]), int(kids[i, 2]))
-            )
-    scores, all_poses = np.concatenate(leaf_score), np.vstack(leaf_pose)
+    scores = leaf_score[:n_eval]
+    all_poses = np.column_stack([
+        x0 + (leaf_x[:n_eval] - n_xy) * res, y0 + (leaf_y[:n_eval] - n_xy) * res,
+        thetas[leaf_t[:n_eval]],
+    ])  # fmt: skip
     k = int(np.argmax(scores))
     best_score, best_pose = float(scores[k]), all_poses[k].copy()
     far = _distinct_mask(all_poses, best_pose, distinct_xy, distinct_theta)
@@ -352,8 +294,153 @@ def correlative_search(
         second_score, second_pose = -np.inf, np.full(3, np.nan)
     best_pose[2] = geometry.wrap_angle(best_pose[2])
     return SearchResult(
-        best_pose, best_score, second_pose, second_score, n_eval, len(thetas) * n_shift**2
+        best_pose, best_score, second_pose, second_score, int(n_eval), len(thetas) * n_shift**2
     )
+
+
+@numba.njit(cache=True)
+def _pyramid(fine, top, take_max):
+    """``(top + 1, H, W)``: level ``l`` holds the max (or min) of ``fine`` over the
+    ``2^l x 2^l`` block starting at each cell (cells past the edge read 0), by doubling."""
+    h_, w_ = fine.shape
+    out = np.zeros((top + 1, h_, w_))
+    out[0] = fine
+    for level in range(1, top + 1):
+        h = 1 << (level - 1)
+        prev = out[level - 1]
+        cur = out[level]
+        for iy in range(h_):
+            for ix in range(w_):
+                v = prev[iy, ix]
+                for dy, dx in ((0, h), (h, 0), (h, h)):
+                    y, x = iy + dy, ix + dx
+                    u = prev[y, x] if (y < h_ and x < w_) else 0.0
+                    if take_max:
+                        v = max(v, u)
+                    else:
+                        v = min(v, u)
+                cur[iy, ix] = v
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _block_score(upper, lower, level, bx, by, fx, fy, t, ox, oy, free_weight):
+    """Score (level 0) or bound (level > 0) of the block at shift ``(ox, oy)``, angle ``t``."""
+    acc = 0.0
+    for p in range(bx.shape[1]):
+        acc += upper[level, by[t, p] + oy, bx[t, p] + ox]
+    v = acc / bx.shape[1]
+    if fx.shape[1]:
+        acc = 0.0
+        for p in range(fx.shape[1]):
+            acc += lower[level, fy[t, p] + oy, fx[t, p] + ox]
+        v -= free_weight * acc / fx.shape[1]
+    return v
+
+
+@numba.njit(cache=True, inline="always")
+def _is_distinct(t, ox, oy, bt, box, boy, n_xy, res, thetas, dxy, dth):
+    dx = (ox - box) * res
+    dy = (oy - boy) * res
+    d = thetas[t] - thetas[bt]
+    d = (d + np.pi) % (2.0 * np.pi) - np.pi
+    return math.hypot(dx, dy) >= dxy or abs(d) >= dth
+
+
+@numba.njit(cache=True)
+def _branch_and_bound(
+    upper, lower, bx, by, fx, fy, free_weight, n_shift, n_blocks, top, runner_up, n_xy, res,
+    thetas, dxy, dth,
+):  # fmt: skip
+    """Depth-first branch and bound over blocks (best child first). Returns every scored
+    shift ``(scores, t, ox, oy, n)``; a block is split only while its bound beats the best
+    score (``runner_up``: the smaller of the best and the best distinct score so far)."""
+    n_t = bx.shape[0]
+    cap = n_t * n_shift * n_shift
+    leaf_s = np.empty(cap)
+    leaf_t = np.empty(cap, dtype=np.int64)
+    leaf_x = np.empty(cap, dtype=np.int64)
+    leaf_y = np.empty(cap, dtype=np.int64)
+    n_eval = 0
+    size = 1 << top
+    n_roots = n_t * n_blocks * n_blocks
+    root_b = np.empty(n_roots)
+    root_k = np.empty((n_roots, 3), dtype=np.int64)
+    r = 0
+    for t in range(n_t):
+        for by_ in range(n_blocks):
+            for bx_ in range(n_blocks):
+                oy, ox = by_ * size, bx_ * size
+                root_b[r] = _block_score(upper, lower, top, bx, by, fx, fy, t, ox, oy, free_weight)
+                root_k[r, 0], root_k[r, 1], root_k[r, 2] = t, ox, oy
+                r += 1
+    if top == 0:
+        for i in range(n_roots):
+            leaf_s[i] = root_b[i]
+            leaf_t[i], leaf_x[i], leaf_y[i] = root_k[i, 0], root_k[i, 1], root_k[i, 2]
+        return leaf_s, leaf_t, leaf_x, leaf_y, n_roots
+    stack_cap = n_roots + 4 * (top + 2)
+    st_l = np.empty(stack_cap, dtype=np.int64)
+    st_k = np.empty((stack_cap, 3), dtype=np.int64)
+    st_b = np.empty(stack_cap)
+    sp = 0
+    for i in np.argsort(root_b, kind="mergesort"):  # ascending: the best root is popped first
+        st_l[sp], st_b[sp] = top, root_b[i]
+        st_k[sp, 0], st_k[sp, 1], st_k[sp, 2] = root_k[i, 0], root_k[i, 1], root_k[i, 2]
+        sp += 1
+    best, second = -np.inf, -np.inf
+    bt = bxo = byo = -1
+    kid_b = np.empty(4)
+    kid_k = np.empty((4, 3), dtype=np.int64)
+    while sp > 0:
+        sp -= 1
+        level, b = st_l[sp], st_b[sp]
+        t, ox, oy = st_k[sp, 0], st_k[sp, 1], st_k[sp, 2]
+        threshold = min(best, second) if runner_up else best
+        if not b > threshold:
+            continue
+        half = 1 << (level - 1)
+        n_kids = 0
+        for dx in (0, half):
+            for dy in (0, half):
+                kx, ky = ox + dx, oy + dy
+                if kx < n_shift and ky < n_shift:
+                    kid_b[n_kids] = _block_score(
+                        upper, lower, level - 1, bx, by, fx, fy, t, kx, ky, free_weight
+                    )
+                    kid_k[n_kids, 0], kid_k[n_kids, 1], kid_k[n_kids, 2] = t, kx, ky
+                    n_kids += 1
+        if level - 1 == 0:
+            for j in range(n_kids):
+                v = kid_b[j]
+                kt, kx, ky = kid_k[j, 0], kid_k[j, 1], kid_k[j, 2]
+                leaf_s[n_eval], leaf_t[n_eval], leaf_x[n_eval], leaf_y[n_eval] = v, kt, kx, ky
+                n_eval += 1
+                if v > best:
+                    best, bt, bxo, byo = v, kt, kx, ky
+                    if runner_up:
+                        second = -np.inf
+                        for q in range(n_eval):
+                            if leaf_s[q] > second and _is_distinct(
+                                leaf_t[q], leaf_x[q], leaf_y[q], bt, bxo, byo, n_xy, res,
+                                thetas, dxy, dth,
+                            ):  # fmt: skip
+                                second = leaf_s[q]
+                elif (
+                    runner_up
+                    and v > second
+                    and _is_distinct(kt, kx, ky, bt, bxo, byo, n_xy, res, thetas, dxy, dth)
+                ):
+                    second = v
+            continue
+        threshold = min(best, second) if runner_up else best
+        order = np.argsort(kid_b[:n_kids], kind="mergesort")  # ascending: best on top
+        for j in order:
+            if kid_b[j] > threshold:
+                st_l[sp], st_b[sp] = level - 1, kid_b[j]
+                st_k[sp, 0], st_k[sp, 1], st_k[sp, 2] = kid_k[j, 0], kid_k[j, 1], kid_k[j, 2]
+                sp += 1
+    return leaf_s, leaf_t, leaf_x, leaf_y, n_eval
 
 
 def _distinct_mask(poses, best, dxy, dth) -> np.ndarray:
@@ -717,14 +804,12 @@ def sampled_information(
     rot = geometry.rotation_matrix(th)
     q = np.einsum("tab,nb->tna", rot, pts)  # (T, P, 2)
     xs, ys = x0 + gx, y0 + gx
-    ny, nx = ref.shape
-    ix = np.floor(
-        (q[..., 0][:, None, None, :] + xs[None, None, :, None] - ref.origin[0]) / ref.resolution
-    ).astype(np.int64)
-    iy = np.floor((q[..., 1][:, None, None, :] + ys[None, :, None, None] - ref.origin[1]) / ref.resolution).astype(np.int64)  # fmt: skip
-    inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-    lik = np.where(inside, ref.field[np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1)], 0.0)
-    ell = n_independent * np.log(np.maximum(lik, np.exp(-4.5))).mean(-1)  # (T, Y, X)
+    log_field = np.log(np.maximum(ref.field, np.exp(-4.5)))
+    ell, lik_mean = _window_scores(
+        ref.field, log_field, float(ref.origin[0]), float(ref.origin[1]), float(ref.resolution),
+        np.ascontiguousarray(q[..., 0]), np.ascontiguousarray(q[..., 1]), xs, ys,
+        float(n_independent), -4.5,
+    )  # fmt: skip
     w = np.exp(ell - ell.max())
     w /= w.sum()
     d = np.stack(
@@ -740,7 +825,35 @@ def sampled_information(
     cap = np.asarray(max_sigma, dtype=float) ** 2
     cov = np.linalg.inv(np.linalg.inv(cov) + np.diag(1.0 / cap))
     cov = 0.5 * (cov + cov.T)
-    return np.linalg.inv(cov), cov, d + pose, lik.mean(-1).reshape(-1)
+    return np.linalg.inv(cov), cov, d + pose, lik_mean.reshape(-1)
+
+
+@numba.njit(cache=True)
+def _window_scores(field, log_field, x0, y0, res, qx, qy, xs, ys, n_independent, log_floor):
+    """For every angle ``t`` (rotated points ``qx[t], qy[t]``) and shift ``(xs[i], ys[j])``:
+    ``n_independent`` times the mean of ``log_field`` (the log of the field floored at
+    ``exp(log_floor)``; ``log_floor`` off the grid) under the points, and the mean field (0 off
+    the grid). Both ``(T, len(ys), len(xs))``."""
+    n_t, n_p = qx.shape
+    ny, nx = field.shape
+    ell = np.empty((n_t, len(ys), len(xs)))
+    mean = np.empty((n_t, len(ys), len(xs)))
+    for t in range(n_t):
+        for j in range(len(ys)):
+            for i in range(len(xs)):
+                acc_log = 0.0
+                acc = 0.0
+                for p in range(n_p):
+                    ix = int(math.floor((qx[t, p] + xs[i] - x0) / res))
+                    iy = int(math.floor((qy[t, p] + ys[j] - y0) / res))
+                    if 0 <= ix < nx and 0 <= iy < ny:
+                        acc += field[iy, ix]
+                        acc_log += log_field[iy, ix]
+                    else:
+                        acc_log += log_floor
+                ell[t, j, i] = n_independent * acc_log / n_p
+                mean[t, j, i] = acc / n_p
+    return ell, mean
 
 
 def _grid_ambiguity(poses, scores, dxy, dth) -> tuple[float, np.ndarray]:

@@ -214,6 +214,13 @@ class PoseGraph:
         self._dr: list[np.ndarray] = []  # dead reckoning of the input, (3,) per step
         self._odometry: list[np.ndarray] = []
         self._sigmas: list[np.ndarray] = []
+        # Prefix sums over the odometry factors for _odometry_covariance (entry n: factors
+        # 0 .. n - 1): translation variance, heading variance s^2, s^2 P and s^2 P P^T with P
+        # the dead-reckoned position the factor's heading noise swings the path from.
+        self._pre_xy: list[float] = [0.0]
+        self._pre_t: list[float] = [0.0]
+        self._pre_p: list[np.ndarray] = [np.zeros(2)]
+        self._pre_pp: list[np.ndarray] = [np.zeros((2, 2))]
         self._contacts: list[np.ndarray] = []
         self._free: list[np.ndarray] = []
         self._online = np.asarray(context.initial_pose, dtype=float).copy()
@@ -244,6 +251,11 @@ class PoseGraph:
             self.opt.add_variable(n, self._online)
             self.opt.add_factor(n - 1, n, odometry, sigmas=sigma)
             self._sigmas.append(sigma)
+            v, pos = sigma[2] ** 2, self._dr[n][:2]
+            self._pre_xy.append(self._pre_xy[-1] + (sigma[0] ** 2 + sigma[1] ** 2) / 2)
+            self._pre_t.append(self._pre_t[-1] + v)
+            self._pre_p.append(self._pre_p[-1] + v * pos)
+            self._pre_pp.append(self._pre_pp[-1] + v * np.outer(pos, pos))
         if n % self.s.keyframe_interval == 0:
             self._keyframe(n)
         return self._online.copy()
@@ -371,16 +383,19 @@ class PoseGraph:
 
     def _odometry_covariance(self, j: int, k: int) -> np.ndarray:
         """First-order covariance of dead reckoning from j to k in j's frame: the per-step
-        sigmas summed, plus each step's heading noise swinging the rest of the path."""
-        sig = np.asarray(self._sigmas[j:k]).reshape(-1, 3)
-        rel = geometry.ominus(np.asarray(self._dr[j + 1 : k + 1]), self._dr[j])
-        lever = rel[-1, :2] - rel[:, :2]  # from step i to k, j's frame
+        sigmas summed, plus each step's heading noise ``s_i`` swinging the rest of the path,
+        ``sum_i s_i^2 perp(l_i) perp(l_i)^T`` with ``l_i = P_k - P_i`` (the lever from the step
+        to k). O(1) from prefix sums: ``sum s^2 l l^T = S0 Pk Pk^T - Pk S1^T - S1 Pk^T + S2``."""
+        s0 = self._pre_t[k] - self._pre_t[j]
+        s1 = self._pre_p[k] - self._pre_p[j]
+        s2 = self._pre_pp[k] - self._pre_pp[j]
+        pk = self._dr[k][:2]
+        levers = s0 * np.outer(pk, pk) - np.outer(pk, s1) - np.outer(s1, pk) + s2  # world
+        to_j = _PERP @ geometry.rotation_matrix(self._dr[j][2]).T  # world -> j's frame, turned
         out = np.zeros((3, 3))
-        out[:2, :2] = np.eye(2) * np.sum(sig[:, :2] ** 2) / 2
-        perp = np.column_stack([-lever[:, 1], lever[:, 0]])
-        out[:2, :2] += np.einsum("n,na,nb->ab", sig[:, 2] ** 2, perp, perp)
-        out[2, 2] = np.sum(sig[:, 2] ** 2)
-        out[:2, 2] = out[2, :2] = np.einsum("n,na->a", sig[:, 2] ** 2, perp)
+        out[:2, :2] = np.eye(2) * (self._pre_xy[k] - self._pre_xy[j]) + to_j @ levers @ to_j.T
+        out[2, 2] = s0
+        out[:2, 2] = out[2, :2] = to_j @ (s0 * pk - s1)
         return out
 
     def _match(self, j: int, kf: Keyframe) -> Loop | None:
@@ -756,6 +771,10 @@ def _to_k_frame(cov, theta) -> np.ndarray:
 def _world_position_covariance(pose, cov_body) -> np.ndarray:
     r = geometry.rotation_matrix(pose[2])
     return r @ cov_body[:2, :2] @ r.T
+
+
+#: ``perp(l) = (-l_y, l_x) = _PERP @ l``
+_PERP = np.array([[0.0, -1.0], [1.0, 0.0]])
 
 
 def _relative_covariance(xj, xk, cov_j, cov_k) -> np.ndarray:
