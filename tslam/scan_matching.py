@@ -77,12 +77,14 @@ def voxel_downsample(points, cell: float) -> np.ndarray:
     if cell <= 0 or len(p) == 0:
         return p
     keys = np.floor(p / cell).astype(np.int64)
-    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    sums = np.zeros((len(first), 2))
-    np.add.at(sums, inverse, p)
+    keys -= keys.min(axis=0)
+    flat = keys[:, 0] * (int(keys[:, 1].max()) + 1) + keys[:, 1]  # one integer per cell
+    _, first, inverse = np.unique(flat, return_index=True, return_inverse=True)
     counts = np.bincount(inverse, minlength=len(first))
-    means = sums / counts[:, None]
+    means = np.column_stack([
+        np.bincount(inverse, weights=p[:, 0], minlength=len(first)),
+        np.bincount(inverse, weights=p[:, 1], minlength=len(first)),
+    ]) / counts[:, None]  # fmt: skip
     return means[np.argsort(first, kind="stable")]
 
 

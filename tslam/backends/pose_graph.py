@@ -221,6 +221,7 @@ class PoseGraph:
         self._pre_t: list[float] = [0.0]
         self._pre_p: list[np.ndarray] = [np.zeros(2)]
         self._pre_pp: list[np.ndarray] = [np.zeros((2, 2))]
+        self._sigma_mean: tuple[int, np.ndarray] = (-1, np.zeros(3))
         self._contacts: list[np.ndarray] = []
         self._free: list[np.ndarray] = []
         self._online = np.asarray(context.initial_pose, dtype=float).copy()
@@ -514,7 +515,7 @@ class PoseGraph:
         cycle = geometry.compose(
             geometry.compose(geometry.compose(a.z, kk), geometry.inverse(b.z)), jj
         )
-        sig = np.mean(self._sigmas, axis=0) if self._sigmas else np.full(3, 1e-2)
+        sig = self._mean_sigma()
         steps = abs(a.k - b.k) + abs(a.j - b.j)
         # the loops' covariances back in their j frames (the cycle's), from their k frames
         cov_a = _to_k_frame(np.linalg.inv(a.information), -a.z[2])
@@ -522,6 +523,13 @@ class PoseGraph:
         cov = cov_a + cov_b + np.diag(steps * sig**2)
         e = _pose_error(np.zeros(3), cycle)
         return bool(e @ np.linalg.solve(cov, e) <= self.s.consistency_chi2)
+
+    def _mean_sigma(self) -> np.ndarray:
+        """The odometry factors' mean sigmas so far (recomputed only when steps were added)."""
+        if self._sigma_mean[0] != len(self._sigmas):
+            mean = np.mean(self._sigmas, axis=0) if self._sigmas else np.full(3, 1e-2)
+            self._sigma_mean = (len(self._sigmas), mean)
+        return self._sigma_mean[1]
 
     def _add(self, loop: Loop) -> None:
         robust = None if self.s.robust_kernel == "none" else self.s.robust_kernel
