@@ -44,12 +44,12 @@ def submap(steps, poses, centre, start, stop, contact_voxel, free_voxel):
     )
 
 
-def measure(log: str, gap: int, n_pairs: int = 150) -> dict:
+def measure(log: str, gap: int, settings: dict | None = None, n_pairs: int = 150) -> dict:
     from tslam import geometry, sources
     from tslam import scan_matching as sm
     from tslam.backends.pose_graph import Settings
 
-    s = Settings()
+    s = Settings(**(settings or {}))
     src = sources.open_source(log, 1.0)
     steps, gt = list(src.steps()), src.ground_truth
     rng = np.random.default_rng(0)
@@ -66,13 +66,16 @@ def measure(log: str, gap: int, n_pairs: int = 150) -> dict:
         if len(ref_c) < s.min_submap_points or len(src_c) < s.min_submap_points:
             continue
         ref = sm.Reference.build(
-            ref_c, s.field_resolution_m, s.field_sigma_m, margin=s.search_xy_max_m
-        )
+            ref_c, s.field_resolution_m, s.field_sigma_m, margin=s.search_xy_max_m,
+            observed=ref_f if s.match_region == "observed" else None,
+            observed_radius=s.observed_radius_m,
+        )  # fmt: skip
         r = sm.match(
             ref, src_c, truth, search_xy=0.12, search_theta=0.3, free_points=src_f,
             free_weight=s.free_weight, levels=s.search_levels, icp_method=s.icp_method,
             icp_max_distance=s.icp_max_distance_m, covariance=s.match_covariance,
             independent_points=s.independent_points, min_sigma=s.match_min_sigma,
+            region=s.match_region, min_observed=s.min_observed_fraction,
         )  # fmt: skip
         e = r.pose[:2] - truth[:2]
         along.append(float(e @ truth[:2] / dist))
@@ -101,12 +104,12 @@ def similarity_scale(estimate, truth) -> float:
     return float(np.sum(sv * d) / np.mean(np.sum(a * a, axis=1)))
 
 
-def added_loops(log: str) -> dict:
+def added_loops(log: str, settings: dict | None = None) -> dict:
     """The loops the back-end adds on ``log`` (defaults, lambda = 1) against the truth."""
     from tslam import geometry
     from tslam.run import run
 
-    r = run(log, "graph", {}, 1.0, seed=0)
+    r = run(log, "graph", settings or {}, 1.0, seed=0)
     loops = [lp for lp in r.diagnostics["loops"] if lp["status"] == "added"]
     j = np.array([lp["j"] for lp in loops])
     k = np.array([lp["k"] for lp in loops])
@@ -136,11 +139,13 @@ def main(argv=None) -> dict:
     p.add_argument("--log", default="shrewbot-arena")
     p.add_argument("--gaps", type=int, nargs="+", default=[10, 20, 30])
     p.add_argument("--no-run", action="store_true", help="skip the whole-log back-end run")
+    p.add_argument("--settings", default="{}", help="graph settings as JSON (submaps, matcher)")
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args(argv)
+    settings = json.loads(args.settings)
     rows = []
     for gap in args.gaps:
-        row = measure(args.log, gap)
+        row = measure(args.log, gap, settings)
         rows.append(row)
         print(
             f"{args.log} ground-truth submaps, gap {gap:2d}: {row['n_pairs']} pairs, along "
@@ -149,9 +154,13 @@ def main(argv=None) -> dict:
             f"{row['ratio_median']:.2f}",
             flush=True,
         )
-    out = {"what": "matcher bias on ground-truth submaps, started at the truth", "rows": rows}
+    out = {
+        "what": "matcher bias on ground-truth submaps, started at the truth",
+        "settings": settings,
+        "rows": rows,
+    }
     if not args.no_run:
-        loops = out["added_loops"] = added_loops(args.log)
+        loops = out["added_loops"] = added_loops(args.log, settings)
         print(
             f"{args.log} graph: smoothed Omega {loops['omega_smoothed']:.3f}; truth = s x estimate "
             f"with s {loops['scale_smoothed']:.3f} smoothed, {loops['scale_online']:.3f} online"

@@ -148,3 +148,56 @@ def test_early_rejection_stops_after_the_search_and_keeps_its_result():
     )  # fmt: skip
     np.testing.assert_array_equal(kept.pose, full.pose)
     np.testing.assert_array_equal(kept.information, full.information)
+
+
+def stepped_wall(x0, x1, step_at=0.15):
+    """A straight wall (y = 0) from x0 to x1 every 5 mm with a 4 cm step at ``step_at``."""
+    x = np.arange(x0, x1 + 1e-9, 0.005)
+    y = np.where(x > step_at, 0.04, 0.0)
+    return np.c_[x, y]
+
+
+def test_observed_region_score_is_not_pulled_into_the_reference():
+    """The source reaches 0.2 m past the end of the reference. Scored over all its contacts
+    (those past the end read ~0) the best shift tucks it inside the reference; scored over the
+    contacts inside what the reference observed, the truth (the identity) wins, to a cell."""
+    ref_pts = stepped_wall(-0.2, 0.2)
+    seen = np.c_[np.linspace(-0.2, 0.2, 41), np.full(41, 0.08)]  # swept free tips beside it
+    src = stepped_wall(0.05, 0.35)
+    kw = dict(search_xy=0.25, search_theta=0.02, theta_step=0.01, levels=3, runner_up=False)
+    plain = sm.correlative_search(sm.Reference.build(ref_pts, margin=0.3), src, **kw)
+    ref = sm.Reference.build(ref_pts, margin=0.3, observed=seen, observed_radius=0.04)
+    assert np.all(ref.observed(src[src[:, 0] < 0.2])) and not np.any(ref.observed(src[-5:]))
+    found = sm.correlative_search(ref, src, region="observed", **kw)
+    assert plain.pose[0] < -0.05  # the plain score tucks the source in
+    assert abs(found.pose[0]) <= 0.01 + 1e-9  # no pull: within a cell of the truth
+    assert abs(found.pose[1]) <= 0.01 + 1e-9 and abs(found.pose[2]) <= 0.01 + 1e-9
+
+
+def test_observed_region_branch_and_bound_equals_exhaustive_search():
+    rng = np.random.default_rng(4)
+    pts = submap(rng, noise=0.004)
+    seen = pts[pts[:, 0] < 0.1] + [0.0, 0.02]  # the reference observed only part of the scene
+    ref = sm.Reference.build(pts[pts[:, 0] < 0.1], resolution=0.01, observed=seen)
+    src = geometry.transform_points(geometry.inverse([0.031, -0.017, 0.08]), pts)[::3]
+    free = rng.uniform(-0.2, 0.2, (40, 2))
+    found = sm.correlative_search(
+        ref, src, search_xy=0.06, search_theta=0.1, theta_step=0.02, free_points=free,
+        levels=2, region="observed", min_observed=0.4,
+    )  # fmt: skip
+    best = -np.inf
+    for th in 0.02 * np.arange(-5, 6):
+        for sx in range(-6, 7):
+            for sy in range(-6, 7):
+                pose = np.array([sx * 0.01, sy * 0.01, th])
+                moved = geometry.transform_points(pose, src)
+                inside = ref.observed(moved)
+                if inside.sum() < 0.4 * len(src):
+                    continue
+                s = ref.likelihood(moved[inside]).sum() / inside.sum()
+                s -= 0.5 * ref.likelihood(geometry.transform_points(pose, free)).mean()
+                if s > best + 1e-12:
+                    best, arg = s, pose
+    assert found.score == pytest.approx(best, abs=1e-9)
+    np.testing.assert_allclose(found.pose, arg, atol=1e-9)
+    assert found.n_evaluated < found.n_total

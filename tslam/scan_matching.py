@@ -105,6 +105,9 @@ class Reference:
     distance: np.ndarray
     normals: np.ndarray  # (M, 2) unit; zero where a point has too few neighbours
     tree: spatial.cKDTree = field(repr=False)
+    #: cells the reference observed (within ``observed_radius`` of its points or of the
+    #: ``observed`` points given to :meth:`build`), or None: no such knowledge
+    seen: np.ndarray | None = field(default=None, repr=False)
 
     @classmethod
     def build(
@@ -115,9 +118,16 @@ class Reference:
         margin: float = 0.4,
         normal_radius: float = 0.05,
         min_neighbours: int = 3,
+        observed=None,
+        observed_radius: float = 0.04,
     ) -> Reference:
         """Field over the points' bounding box plus ``margin`` (m) on every side; normals from
-        the neighbours within ``normal_radius`` (at least ``min_neighbours`` of them)."""
+        the neighbours within ``normal_radius`` (at least ``min_neighbours`` of them).
+
+        ``observed``: where else the reference's sensor was (e.g. its swept free points); with
+        it, ``seen`` marks the cells within ``observed_radius`` of those or of the points: what
+        the reference observed, for the ``region="observed"`` score of :func:`correlative_search`
+        and :func:`match`."""
         pts = _points(points, "reference")
         if len(pts) == 0:
             raise TslamError("reference: no points to match against")
@@ -140,7 +150,16 @@ class Reference:
         lik = np.exp(-0.5 * (dist / sigma) ** 2)
         tree = spatial.cKDTree(pts)
         normals = _normals(pts, tree, normal_radius, min_neighbours)
-        return cls(pts, float(resolution), float(sigma), lo, lik, dist, normals, tree)
+        seen = None
+        if observed is not None:
+            both = np.concatenate([pts, _points(observed, "observed")])
+            jx = np.floor((both[:, 0] - lo[0]) / resolution).astype(int)
+            jy = np.floor((both[:, 1] - lo[1]) / resolution).astype(int)
+            ok = (jx >= 0) & (jx < nx) & (jy >= 0) & (jy < ny)
+            unseen = np.ones((ny, nx), dtype=bool)
+            unseen[jy[ok], jx[ok]] = False
+            seen = ndimage.distance_transform_edt(unseen) * resolution <= observed_radius
+        return cls(pts, float(resolution), float(sigma), lo, lik, dist, normals, tree, seen)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -163,6 +182,13 @@ class Reference:
     def likelihood(self, points) -> np.ndarray:
         """Field values at points (0 outside the grid)."""
         return self._lookup(self.field, points, 0.0)
+
+    def observed(self, points) -> np.ndarray:
+        """True where points fall in what the reference observed (all True without ``seen``;
+        False off the grid with it)."""
+        if self.seen is None:
+            return np.ones(len(_points(points, "points")), dtype=bool)
+        return self._lookup(self.seen, points, 0.0).astype(bool)
 
     def distance_to(self, points) -> np.ndarray:
         """Distance (m) from points to the nearest reference point (exact, k-d tree)."""
@@ -224,8 +250,17 @@ def correlative_search(
     distinct_xy: float = 0.05,
     distinct_theta: float = 0.1,
     runner_up: bool = True,
+    region: str = "all",
+    min_observed: float = 0.5,
 ) -> SearchResult:
     """Exact grid search of ``initial (+/-) (search_xy, search_xy, search_theta)``.
+
+    ``region="observed"`` (a reference with ``seen``): the contacts' term is the mean field over
+    the contacts that fall in what the reference observed, and a pose where fewer than
+    ``min_observed`` of them do is not a candidate; so reaching past the reference's extent is
+    neither rewarded nor punished (with ``"all"``, the mean over all contacts, which read 0
+    there, pulls a partly overlapping source into the reference). Its block bound is the
+    bound of the sum over the fewest contacts a block's poses can have inside.
 
     Translations step by one cell around ``initial[:2]``; angles by ``theta_step`` (default:
     one cell of motion at the farthest source point). Branch and bound over square blocks of
@@ -262,8 +297,21 @@ def correlative_search(
     fine = np.zeros((ny + 2 * pad + size, nx + 2 * pad + size))
     fine[pad : pad + ny, pad : pad + nx] = ref.field
     # upper[l][iy, ix] = max (lower: min) of fine over [iy, iy + 2^l) x [ix, ix + 2^l)
-    upper = _pyramid(fine, top, True)
-    lower = _pyramid(fine, top, False) if free is not None else upper[:1]
+    inside = np.zeros((0, 1, 1))
+    if region == "observed":
+        if ref.seen is None:
+            raise TslamError("correlative_search: region='observed' needs a reference with seen")
+        fine_seen = np.zeros_like(fine)
+        fine_seen[pad : pad + ny, pad : pad + nx] = ref.seen
+        inside = _pyramid(fine_seen, top, False)  # fewest observed cells under a block
+        lower = _pyramid(fine, top, False) if free is not None else fine[None]
+        fine = fine * fine_seen  # contacts read the field only where the reference observed
+        upper = _pyramid(fine, top, True)
+    elif region == "all":
+        upper = _pyramid(fine, top, True)
+        lower = _pyramid(fine, top, False) if free is not None else upper[:1]
+    else:
+        raise TslamError(f"correlative_search: unknown region {region!r}: use all or observed")
     hi_y, hi_x = fine.shape[0] - 1, fine.shape[1] - 1
     rot = geometry.rotation_matrix(thetas)  # (T, 2, 2)
 
@@ -277,8 +325,9 @@ def correlative_search(
         fx, fy = base_cells(free)
     else:
         fx = fy = np.zeros((len(thetas), 0), dtype=np.int64)
+    n_min = max(1.0, float(min_observed) * len(pts))
     leaf_score, leaf_t, leaf_x, leaf_y, n_eval = _branch_and_bound(
-        upper, lower, bx, by, fx, fy, float(free_weight), n_shift, n_blocks, top,
+        upper, lower, inside, n_min, bx, by, fx, fy, float(free_weight), n_shift, n_blocks, top,
         bool(runner_up), n_xy, res, thetas, float(distinct_xy), float(distinct_theta),
     )  # fmt: skip
     scores = leaf_score[:n_eval]
@@ -326,12 +375,23 @@ def _pyramid(fine, top, take_max):
 
 
 @numba.njit(cache=True, inline="always")
-def _block_score(upper, lower, level, bx, by, fx, fy, t, ox, oy, free_weight):
-    """Score (level 0) or bound (level > 0) of the block at shift ``(ox, oy)``, angle ``t``."""
+def _block_score(upper, lower, inside, n_min, level, bx, by, fx, fy, t, ox, oy, free_weight):
+    """Score (level 0) or bound (level > 0) of the block at shift ``(ox, oy)``, angle ``t``.
+    With ``inside`` (region="observed"): the contacts' sum over at least ``n_min`` observed
+    contacts (a pose with fewer scores -inf; a block's bound divides by its fewest, at least
+    ``n_min``)."""
     acc = 0.0
     for p in range(bx.shape[1]):
         acc += upper[level, by[t, p] + oy, bx[t, p] + ox]
-    v = acc / bx.shape[1]
+    if inside.shape[0]:
+        n_in = 0.0
+        for p in range(bx.shape[1]):
+            n_in += inside[level, by[t, p] + oy, bx[t, p] + ox]
+        if level == 0 and n_in < n_min:
+            return -np.inf
+        v = acc / max(n_in, n_min)
+    else:
+        v = acc / bx.shape[1]
     if fx.shape[1]:
         acc = 0.0
         for p in range(fx.shape[1]):
@@ -351,7 +411,7 @@ def _is_distinct(t, ox, oy, bt, box, boy, n_xy, res, thetas, dxy, dth):
 
 @numba.njit(cache=True)
 def _branch_and_bound(
-    upper, lower, bx, by, fx, fy, free_weight, n_shift, n_blocks, top, runner_up, n_xy, res,
+    upper, lower, inside, n_min, bx, by, fx, fy, free_weight, n_shift, n_blocks, top, runner_up, n_xy, res,
     thetas, dxy, dth,
 ):  # fmt: skip
     """Depth-first branch and bound over blocks (best child first). Returns every scored
@@ -373,7 +433,9 @@ def _branch_and_bound(
         for by_ in range(n_blocks):
             for bx_ in range(n_blocks):
                 oy, ox = by_ * size, bx_ * size
-                root_b[r] = _block_score(upper, lower, top, bx, by, fx, fy, t, ox, oy, free_weight)
+                root_b[r] = _block_score(
+                    upper, lower, inside, n_min, top, bx, by, fx, fy, t, ox, oy, free_weight
+                )
                 root_k[r, 0], root_k[r, 1], root_k[r, 2] = t, ox, oy
                 r += 1
     if top == 0:
@@ -408,8 +470,9 @@ def _branch_and_bound(
                 kx, ky = ox + dx, oy + dy
                 if kx < n_shift and ky < n_shift:
                     kid_b[n_kids] = _block_score(
-                        upper, lower, level - 1, bx, by, fx, fy, t, kx, ky, free_weight
-                    )
+                        upper, lower, inside, n_min, level - 1, bx, by, fx, fy, t, kx, ky,
+                        free_weight,
+                    )  # fmt: skip
                     kid_k[n_kids, 0], kid_k[n_kids, 1], kid_k[n_kids, 2] = t, kx, ky
                     n_kids += 1
         if level - 1 == 0:
@@ -628,10 +691,30 @@ class MatchResult:
     icp_iterations: int
     n_points: int
     n_evaluated: int
+    #: fraction of the source's contacts inside what the reference observed (1 without ``seen``)
+    observed_fraction: float = 1.0
 
     @property
     def sigmas(self) -> np.ndarray:
         return np.sqrt(np.diag(self.covariance))
+
+
+def _verify(ref, pts, free, pose, free_weight, overlap_distance, region):
+    """``(score, overlap, observed_fraction)`` at ``pose``; with ``region="observed"`` the
+    contacts' part of the score and the overlap are of the contacts inside what the reference
+    observed (the score is -inf if none is)."""
+    moved = geometry.transform_points(pose, pts)
+    inside = ref.observed(moved)
+    vf = None
+    if free is not None and len(free):
+        vf = ref.likelihood(geometry.transform_points(pose, free))
+    if region == "observed":
+        if not inside.any():
+            return -np.inf, 0.0, 0.0
+        moved = moved[inside]
+    score = float(_score(ref.likelihood(moved), vf, free_weight))
+    overlap = float(np.mean(ref.distance_to(moved) <= overlap_distance))
+    return score, overlap, float(inside.mean())
 
 
 def match(
@@ -658,6 +741,8 @@ def match(
     covariance: str = "hessian",
     sample_step: int = 2,
     min_search_score: float | None = None,
+    region: str = "all",
+    min_observed: float = 0.5,
 ) -> MatchResult:
     """Correlative search around ``initial``, then ICP from its best pose (``icp_method``:
     ``point-to-line``, ``point-to-point``, ``open3d-point-to-point``, ``open3d-point-to-plane``;
@@ -665,7 +750,10 @@ def match(
 
     ``min_search_score``: if the search's best score is below it, the match stops there (no
     ICP, no information: ``information`` zero, ``covariance`` infinite, ``ambiguity`` NaN,
-    ``score`` and ``overlap`` at the search's pose) - early rejection of a hopeless pair."""
+    ``score`` and ``overlap`` at the search's pose) - early rejection of a hopeless pair.
+    ``region="observed"`` (a reference built with ``observed``): search, information, score and
+    overlap count only the contacts inside what the reference observed, at least
+    ``min_observed`` of them (see :func:`correlative_search`)."""
     pts = _points(points, "source")
     found = correlative_search(
         ref,
@@ -680,19 +768,20 @@ def match(
         distinct_xy,
         distinct_theta,
         runner_up=covariance != "sampled",
+        region=region,
+        min_observed=min_observed,
     )
     pose, rms, iters = found.pose, float("nan"), 0
     if min_search_score is not None and found.score < min_search_score:
         pose = np.asarray(found.pose, dtype=float).copy()
-        moved_pts = geometry.transform_points(pose, pts)
-        vf = None
-        if free_points is not None and len(free_points):
-            moved_free = geometry.transform_points(pose, _points(free_points, "free points"))
-            vf = ref.likelihood(moved_free)
+        free = None if free_points is None else _points(free_points, "free points")
+        score, overlap, fraction = _verify(
+            ref, pts, free, pose, free_weight, overlap_distance, region
+        )
         return MatchResult(
             pose=pose,
-            score=float(_score(ref.likelihood(moved_pts), vf, free_weight)),
-            overlap=float(np.mean(ref.distance_to(moved_pts) <= overlap_distance)),
+            score=score,
+            overlap=overlap,
             ambiguity=float("nan"),
             information=np.zeros((3, 3)),
             covariance=np.diag(np.full(3, np.inf)),
@@ -703,6 +792,7 @@ def match(
             icp_iterations=0,
             n_points=len(pts),
             n_evaluated=found.n_evaluated,
+            observed_fraction=fraction,
         )
     if icp_method.startswith("open3d-"):
         refined = icp_open3d(
@@ -719,19 +809,15 @@ def match(
             pose, rms, iters = refined.pose, refined.rms, refined.iterations
     pose = np.asarray(pose, dtype=float).copy()
     pose[2] = geometry.wrap_angle(pose[2])
-    moved_pts = geometry.transform_points(pose, pts)
-    vf = None
     free = None if free_points is None else _points(free_points, "free points")
-    if free is not None and len(free):
-        vf = ref.likelihood(geometry.transform_points(pose, free))
-    score = float(_score(ref.likelihood(moved_pts), vf, free_weight))
-    overlap = float(np.mean(ref.distance_to(moved_pts) <= overlap_distance))
+    score, overlap, fraction = _verify(ref, pts, free, pose, free_weight, overlap_distance, region)
     second_pose = found.second_pose
     if covariance == "sampled":
         theta_res = theta_step or ref.resolution / max(np.max(np.linalg.norm(pts, axis=1)), 1e-3)
         info, cov, grid_poses, grid_scores = sampled_information(
             ref, pts, initial, pose, search_xy, search_theta, theta_res * sample_step,
             ref.resolution * sample_step, independent_points or len(pts), min_sigma, max_sigma,
+            region, min_observed,
         )  # fmt: skip
         ambiguity, second_pose = _grid_ambiguity(
             grid_poses, grid_scores, distinct_xy, distinct_theta
@@ -760,6 +846,7 @@ def match(
         icp_iterations=iters,
         n_points=len(pts),
         n_evaluated=found.n_evaluated,
+        observed_fraction=fraction,
     )
 
 
@@ -791,14 +878,16 @@ def match_information(
 
 def sampled_information(
     ref, pts, initial, pose, search_xy, search_theta, theta_step, xy_step, n_independent,
-    min_sigma, max_sigma,
+    min_sigma, max_sigma, region="all", min_observed=0.5,
 ):  # fmt: skip
     """``(information, covariance)`` from the score over the whole search window (after Olson
     2009): poses on a grid of ``xy_step`` and ``theta_step`` weighted by the likelihood
     ``exp(n_independent * (mean_p log F_p - best))`` (``F`` the field, floored at 3 sigma),
     their covariance about ``pose``. A featureless direction (a wall, along which the match
     slides, turning with its curvature) stays as wide as the window allows, with its coupling
-    of turn and slide; ``max_sigma`` bounds it, ``min_sigma`` is added."""
+    of turn and slide; ``max_sigma`` bounds it, ``min_sigma`` is added. ``region="observed"``:
+    means over the contacts inside what the reference observed; a pose with fewer than
+    ``min_observed`` of them inside gets no weight."""
     x0, y0, th0 = np.asarray(initial, dtype=float).reshape(3)
     gx = np.arange(-search_xy, search_xy + 1e-12, xy_step)
     gt = np.arange(-search_theta, search_theta + 1e-12, theta_step)
@@ -807,11 +896,19 @@ def sampled_information(
     q = np.einsum("tab,nb->tna", rot, pts)  # (T, P, 2)
     xs, ys = x0 + gx, y0 + gx
     log_field = np.log(np.maximum(ref.field, np.exp(-4.5)))
+    seen = np.ones((1, 1), dtype=bool)  # unused unless region="observed"
+    if region == "observed":
+        if ref.seen is None:
+            raise TslamError("sampled_information: region='observed' needs a reference with seen")
+        seen = ref.seen
     ell, lik_mean = _window_scores(
         ref.field, log_field, float(ref.origin[0]), float(ref.origin[1]), float(ref.resolution),
         np.ascontiguousarray(q[..., 0]), np.ascontiguousarray(q[..., 1]), xs, ys,
-        float(n_independent), -4.5,
+        float(n_independent), -4.5, seen, region == "observed",
+        max(1.0, float(min_observed) * len(pts)),
     )  # fmt: skip
+    if not np.isfinite(ell).any():  # no pose sees enough of the reference: uniform weights
+        ell = np.zeros_like(ell)
     w = np.exp(ell - ell.max())
     w /= w.sum()
     d = np.stack(
@@ -831,11 +928,14 @@ def sampled_information(
 
 
 @numba.njit(cache=True)
-def _window_scores(field, log_field, x0, y0, res, qx, qy, xs, ys, n_independent, log_floor):
+def _window_scores(
+    field, log_field, x0, y0, res, qx, qy, xs, ys, n_independent, log_floor, seen, observed, n_min
+):  # fmt: skip
     """For every angle ``t`` (rotated points ``qx[t], qy[t]``) and shift ``(xs[i], ys[j])``:
     ``n_independent`` times the mean of ``log_field`` (the log of the field floored at
     ``exp(log_floor)``; ``log_floor`` off the grid) under the points, and the mean field (0 off
-    the grid). Both ``(T, len(ys), len(xs))``."""
+    the grid). Both ``(T, len(ys), len(xs))``. ``observed``: both means over the points inside
+    ``seen`` only; fewer than ``n_min`` inside gives ``-inf`` and 0."""
     n_t, n_p = qx.shape
     ny, nx = field.shape
     ell = np.empty((n_t, len(ys), len(xs)))
@@ -845,16 +945,27 @@ def _window_scores(field, log_field, x0, y0, res, qx, qy, xs, ys, n_independent,
             for i in range(len(xs)):
                 acc_log = 0.0
                 acc = 0.0
+                n_in = 0
                 for p in range(n_p):
                     ix = int(math.floor((qx[t, p] + xs[i] - x0) / res))
                     iy = int(math.floor((qy[t, p] + ys[j] - y0) / res))
                     if 0 <= ix < nx and 0 <= iy < ny:
+                        if observed and not seen[iy, ix]:
+                            continue
                         acc += field[iy, ix]
                         acc_log += log_field[iy, ix]
-                    else:
+                        n_in += 1
+                    elif not observed:
                         acc_log += log_floor
-                ell[t, j, i] = n_independent * acc_log / n_p
-                mean[t, j, i] = acc / n_p
+                if not observed:
+                    ell[t, j, i] = n_independent * acc_log / n_p
+                    mean[t, j, i] = acc / n_p
+                elif n_in >= n_min:
+                    ell[t, j, i] = n_independent * acc_log / n_in
+                    mean[t, j, i] = acc / n_in
+                else:
+                    ell[t, j, i] = -np.inf
+                    mean[t, j, i] = 0.0
     return ell, mean
 
 

@@ -77,6 +77,18 @@ class Settings(pydantic.BaseModel):
         None, gt=0, description="drop submap points farther from the keyframe (None: keep)"
     )
     free_voxel_m: float = pydantic.Field(0.02, ge=0, description="free-point downsampling")
+    match_region: Literal["all", "observed"] = pydantic.Field(
+        "all",
+        description="score a match over all source contacts, or only over those inside what "
+        "the reference observed (within observed_radius_m of its contacts and free points; "
+        "tslam.scan_matching.correlative_search)",
+    )
+    observed_radius_m: float = pydantic.Field(
+        0.04, gt=0, description="reach of a reference point's observation (match_region)"
+    )
+    min_observed_fraction: float = pydantic.Field(
+        0.5, gt=0, le=1, description="match_region=observed: least fraction of contacts inside"
+    )
     min_submap_points: int = pydantic.Field(20, ge=3, description="fewer: not matched")
     min_odometry_sigma: tuple[float, float, float] = (1e-4, 1e-4, 1e-4)
     odometry_source: Literal["odometry", "scan-match"] = pydantic.Field(
@@ -402,12 +414,14 @@ class PoseGraph:
     def _match(self, j: int, kf: Keyframe) -> Loop | None:
         s = self.s
         t0 = time.perf_counter()
-        ref_pts, _ = self._submap(j, j - s.reference_steps, j + s.reference_steps + 1, True)
+        ref_pts, ref_free = self._submap(j, j - s.reference_steps, j + s.reference_steps + 1, True)
         if len(ref_pts) < s.min_submap_points:
             return None
+        observed = ref_free if s.match_region == "observed" else None
         ref = sm.Reference.build(
-            ref_pts, s.field_resolution_m, s.field_sigma_m, margin=s.search_xy_max_m
-        )
+            ref_pts, s.field_resolution_m, s.field_sigma_m, margin=s.search_xy_max_m,
+            observed=observed, observed_radius=s.observed_radius_m,
+        )  # fmt: skip
         xj, xk = self._estimates(np.array([j, kf.step]))
         guess = geometry.ominus(xk, xj)
         cov = self._relative_covariance(j, kf.step, xj, xk)
@@ -442,6 +456,8 @@ class PoseGraph:
             min_search_score=None
             if s.early_reject_margin is None
             else s.min_score - s.early_reject_margin,
+            region=s.match_region,
+            min_observed=s.min_observed_fraction,
         )
         self._timers.match_s += time.perf_counter() - t0
         self._timers.n_matches += 1
