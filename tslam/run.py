@@ -186,16 +186,15 @@ def run(
 
     ``settings`` are the back-end's (``n_particles``, ``p_prior``, ``mode``, ...);
     ``noise_level`` is the paper's lambda (default 1, or 0 for ``mode=mapping``);
-    ``seed`` seeds the back-end's generator through ``numpy.random.SeedSequence``. For a laser
-    log, the laser configuration's settings for ``method`` (``backends:`` in ``laser.yaml``) are
-    the defaults under ``settings``.
+    ``seed`` seeds the back-end's generator through ``numpy.random.SeedSequence``. A source
+    may carry per-method default settings (``context.meta["backend_settings"]``; laser logs
+    carry ``backends:`` of ``laser.yaml``): they are the defaults under ``settings``.
     """
     settings = dict(settings or {})
     lam = default_noise_level(settings) if noise_level is None else float(noise_level)
     src = sources.open_source(log, lam, relations, max_steps)
-    if src.context.kind == "laser":
-        defaults = src.context.meta.get("backend_settings", {}).get(method, {})
-        settings = {**defaults, **settings}
+    defaults = src.context.meta.get("backend_settings", {}).get(method, {})
+    settings = {**defaults, **settings}
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     backend, effective = make_backend(method, settings, src.context, rng)
 
