@@ -19,6 +19,20 @@ def submap(rng, noise=0.002):
     return pts + rng.normal(0.0, noise, pts.shape)
 
 
+def exhaustive_best(score):
+    """The oracle: ``score`` at every pose of the +-6 cm (1 cm) x +-0.1 rad (0.02) grid; the
+    best score and the first pose that reaches it."""
+    best, arg = -np.inf, None
+    for th in 0.02 * np.arange(-5, 6):
+        for sx in range(-6, 7):
+            for sy in range(-6, 7):
+                pose = np.array([sx * 0.01, sy * 0.01, th])
+                s = score(pose)
+                if s > best + 1e-12:
+                    best, arg = s, pose
+    return best, arg
+
+
 def wall_arc(start, stop, n, radius=1.5):
     a = np.linspace(start, stop, n)
     return radius * np.c_[np.cos(a), np.sin(a)] - [radius, 0.0]
@@ -60,15 +74,11 @@ def test_branch_and_bound_equals_exhaustive_search():
     found = sm.correlative_search(
         ref, src, search_xy=0.06, search_theta=0.1, theta_step=0.02, free_points=free, levels=2
     )
-    best = -np.inf
-    for th in 0.02 * np.arange(-5, 6):
-        for sx in range(-6, 7):
-            for sy in range(-6, 7):
-                pose = np.array([sx * 0.01, sy * 0.01, th])
-                s = ref.likelihood(geometry.transform_points(pose, src)).mean()
-                s -= 0.5 * ref.likelihood(geometry.transform_points(pose, free)).mean()
-                if s > best + 1e-12:
-                    best, arg = s, pose
+    def score(pose):
+        s = ref.likelihood(geometry.transform_points(pose, src)).mean()
+        return s - 0.5 * ref.likelihood(geometry.transform_points(pose, free)).mean()
+
+    best, arg = exhaustive_best(score)
     assert found.score == pytest.approx(best, abs=1e-9)
     np.testing.assert_allclose(found.pose, arg, atol=1e-9)
     assert found.n_evaluated < found.n_total
@@ -185,19 +195,15 @@ def test_observed_region_branch_and_bound_equals_exhaustive_search():
         ref, src, search_xy=0.06, search_theta=0.1, theta_step=0.02, free_points=free,
         levels=2, region="observed", min_observed=0.4,
     )  # fmt: skip
-    best = -np.inf
-    for th in 0.02 * np.arange(-5, 6):
-        for sx in range(-6, 7):
-            for sy in range(-6, 7):
-                pose = np.array([sx * 0.01, sy * 0.01, th])
-                moved = geometry.transform_points(pose, src)
-                inside = ref.observed(moved)
-                if inside.sum() < 0.4 * len(src):
-                    continue
-                s = ref.likelihood(moved[inside]).sum() / inside.sum()
-                s -= 0.5 * ref.likelihood(geometry.transform_points(pose, free)).mean()
-                if s > best + 1e-12:
-                    best, arg = s, pose
+    def score(pose):
+        moved = geometry.transform_points(pose, src)
+        inside = ref.observed(moved)
+        if inside.sum() < 0.4 * len(src):
+            return -np.inf  # not a candidate
+        s = ref.likelihood(moved[inside]).sum() / inside.sum()
+        return s - 0.5 * ref.likelihood(geometry.transform_points(pose, free)).mean()
+
+    best, arg = exhaustive_best(score)
     assert found.score == pytest.approx(best, abs=1e-9)
     np.testing.assert_allclose(found.pose, arg, atol=1e-9)
     assert found.n_evaluated < found.n_total
