@@ -74,6 +74,7 @@ def test_branch_and_bound_equals_exhaustive_search():
     found = sm.correlative_search(
         ref, src, search_xy=0.06, search_theta=0.1, theta_step=0.02, free_points=free, levels=2
     )
+
     def score(pose):
         s = ref.likelihood(geometry.transform_points(pose, src)).mean()
         return s - 0.5 * ref.likelihood(geometry.transform_points(pose, free)).mean()
@@ -195,6 +196,7 @@ def test_observed_region_branch_and_bound_equals_exhaustive_search():
         ref, src, search_xy=0.06, search_theta=0.1, theta_step=0.02, free_points=free,
         levels=2, region="observed", min_observed=0.4,
     )  # fmt: skip
+
     def score(pose):
         moved = geometry.transform_points(pose, src)
         inside = ref.observed(moved)
