@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_graph.py              # 10 logs, writes results/bench_graph.json
     .venv/bin/python benchmarks/bench_graph.py --logs 2 --max-steps 600   # a quick look
+    .venv/bin/python benchmarks/bench_graph.py --first-seed 7 --logs 4 --settings '{...}'  # tuning
 
 Logs: ``--logs`` simulated logs of the default setting (arena ``shrewbot-arena``, array
 ``shrewbot``, tactile attention, 2857 whisks), simulator seeds 2013 (the default log, dataset
@@ -119,13 +120,17 @@ def main(argv=None) -> dict:
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--logs", type=int, default=10, help="simulated logs (seeds 2013, 2014, ...)")
+    p.add_argument(
+        "--first-seed", type=int, default=DEFAULT_SEED,
+        help="simulator seed of the first log (other seeds: logs to choose settings on)",
+    )  # fmt: skip
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--settings", default="{}", help="graph settings as JSON")
     p.add_argument("--out", type=Path, default=OUT)
     p.add_argument("--jobs", type=int, default=1, help="logs run in parallel processes")
     args = p.parse_args(argv)
     settings = json.loads(args.settings)
-    seeds = list(range(DEFAULT_SEED, DEFAULT_SEED + args.logs))
+    seeds = list(range(args.first_seed, args.first_seed + args.logs))
     from tslam import datasets
 
     for seed in seeds:  # simulate (and cache) first, so that workers only read
