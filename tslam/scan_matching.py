@@ -15,7 +15,10 @@ submaps (contacts of a window of whisks) and laser scans alike.
   bounded from above by the score on the field's maximum over the block (for the free points,
   its minimum); blocks are split depth first until no unexplored bound beats both the best
   score and the best *distinct* peak, one at least ``distinct_xy`` m or ``distinct_theta`` rad
-  from the best.
+  from the best. The branch and bound and the sampled information run as numba kernels.
+  ``region="observed"`` (a :class:`Reference` built with ``observed`` points) scores only the
+  source points inside what the reference observed, so a source that reaches past the
+  reference is not pulled into it (``benchmarks/bench_match_bias.py``).
 - :func:`icp` refines a pose: point-to-line (normals of the reference) Gauss-Newton with Huber
   weights, or point-to-point (closed-form :func:`tslam.geometry.align_2d` per iteration).
   ``icp_open3d`` runs open3d's ``registration_icp`` on the same points with z = 0, for
