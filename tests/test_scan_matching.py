@@ -135,6 +135,10 @@ def test_bad_input_is_refused():
         sm.match(ref, np.array([[np.nan, 0.0]]))
     with pytest.raises(TslamError, match="ICP method"):
         sm.icp(ref, np.array([[0.0, 0.0]]), method="nope")
+    with pytest.raises(TslamError, match="needs a reference with seen"):
+        sm.correlative_search(ref, np.array([[0.0, 0.0]]), region="observed")
+    with pytest.raises(TslamError, match="unknown region"):
+        sm.correlative_search(ref, np.array([[0.0, 0.0]]), region="nope")
 
 
 def test_early_rejection_stops_after_the_search_and_keeps_its_result():
