@@ -340,9 +340,8 @@ def correlative_search(
     ])  # fmt: skip
     k = int(np.argmax(scores))
     best_score, best_pose = float(scores[k]), all_poses[k].copy()
-    far = _distinct_mask(all_poses, best_pose, distinct_xy, distinct_theta)
-    if far.any():
-        i2 = np.flatnonzero(far)[int(np.argmax(scores[far]))]
+    i2 = _runner_up(scores, all_poses, k, distinct_xy, distinct_theta)
+    if i2 is not None:
         second_score, second_pose = float(scores[i2]), all_poses[i2].copy()
     else:
         second_score, second_pose = -np.inf, np.full(3, np.nan)
@@ -516,9 +515,12 @@ def _distinct_mask(poses, best, dxy, dth) -> np.ndarray:
     return (d >= dxy) | (np.abs(geometry.wrap_angle(poses[:, 2] - best[2])) >= dth)
 
 
-def _second_distinct(scores, poses, best, dxy, dth) -> float:
-    far = _distinct_mask(poses, best, dxy, dth)
-    return float(scores[far].max()) if far.any() else -np.inf
+def _runner_up(scores, poses, best: int, dxy, dth) -> int | None:
+    """Index of the best score among the poses distinct from ``poses[best]``, or None."""
+    far = _distinct_mask(poses, poses[best], dxy, dth)
+    if not far.any():
+        return None
+    return int(np.flatnonzero(far)[int(np.argmax(scores[far]))])
 
 
 @dataclass(frozen=True)
@@ -975,8 +977,7 @@ def _window_scores(
 def _grid_ambiguity(poses, scores, dxy, dth) -> tuple[float, np.ndarray]:
     """Best distinct score over the best score on a sampled grid, and the runner-up pose."""
     k = int(np.argmax(scores))
-    far = _distinct_mask(poses, poses[k], dxy, dth)
-    if not far.any() or scores[k] <= 0:
+    i = _runner_up(scores, poses, k, dxy, dth)
+    if i is None or scores[k] <= 0:
         return 0.0, np.full(3, np.nan)
-    i = np.flatnonzero(far)[int(np.argmax(scores[far]))]
     return float(max(scores[i], 0.0) / scores[k]), poses[i].copy()
