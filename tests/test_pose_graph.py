@@ -186,3 +186,23 @@ def test_odometry_covariance_is_dead_reckonings_first_order_covariance():
     first = be._odometry_covariance(j, k) * (s_th / SIGMA[2]) ** 2
     first[:2, :2] -= np.eye(2) * np.sum(SIGMA[:2] ** 2) / 2 * (k - j) * (s_th / SIGMA[2]) ** 2
     np.testing.assert_allclose(mc, first, rtol=0.1, atol=1e-6)
+
+
+def test_smooth_with_re_solves_the_batch_over_given_loops():
+    """``smooth_with``: the added loops give the smoothed output, none gives dead reckoning,
+    and the same loops with their true relative poses give a truer trajectory."""
+    import dataclasses
+
+    truth, odo, steps = loop_log(seed=1)
+    be, _, smooth = run_backend(steps, truth)
+    added = [lp for lp in be.loops() if lp.status == "added"]
+    assert len(added) > 10
+    np.testing.assert_allclose(be.smooth_with(added), smooth, atol=1e-9)
+    np.testing.assert_allclose(be.smooth_with([]), geometry.integrate(truth[0], odo), atol=1e-6)
+    true_loops = [
+        dataclasses.replace(lp, z=geometry.ominus(truth[lp.k], truth[lp.j])) for lp in added
+    ]
+    e_measured, _ = metrics.absolute_errors(smooth, truth)
+    e_true, _ = metrics.absolute_errors(be.smooth_with(true_loops), truth)
+    assert np.median(e_true) < 0.8 * np.median(e_measured)  # 5.5 against 8.4 mm
+    np.testing.assert_array_equal(be.smoothed(), smooth)  # the back-end's own output is kept

@@ -586,9 +586,7 @@ class PoseGraph:
             if lp.status in want
             or (self.s.smoother_loops == "verified" and lp.reason == "inconsistent")
         ]
-        robust = None
-        if self.s.smoother == "robust-lm" and self.s.robust_kernel != "none":
-            robust = self.s.robust_kernel
+        robust = self._smoother_kernel()
         batch, index = self._batch(initial, used, robust)
         result = batch.optimize("gnc" if self.s.smoother == "gnc" and used else "lm")
         _, poses = batch.estimates()
@@ -629,6 +627,28 @@ class PoseGraph:
         }
         self._smoothed = poses
         return poses
+
+    def loops(self) -> list[Loop]:
+        """Every matched pair so far (added, rejected or pending), in the order found."""
+        return list(self._loops)
+
+    def smooth_with(self, loops) -> np.ndarray:
+        """The batch smoother (this back-end's ``smoother`` and kernel) over the odometry chain
+        and ``loops`` instead of the ones the back-end added, ``(N, 3)``: any :class:`Loop` s,
+        e.g. the added ones with another ``z`` or ``information``. For ablations (what would
+        truer loops give? ``benchmarks/bench_loop_oracle.py``); no pruning, and the back-end's
+        own state and outputs are left as they were."""
+        self.opt.update()
+        loops = list(loops)
+        initial = self._estimates(np.arange(len(self._dr)))
+        batch, _ = self._batch(initial, loops, self._smoother_kernel())
+        batch.optimize("gnc" if self.s.smoother == "gnc" and loops else "lm")
+        return batch.estimates()[1]
+
+    def _smoother_kernel(self) -> str | None:
+        if self.s.smoother == "robust-lm" and self.s.robust_kernel != "none":
+            return self.s.robust_kernel
+        return None
 
     def _odometry_chi2(self, j: int, k: int, poses) -> float:
         """How far the smoothed ``k (-) j`` left dead reckoning's, in the odometry's own

@@ -1,0 +1,186 @@
+"""What limits the pose graph on touch: which loops it finds, or how well they are measured?
+
+    .venv/bin/python benchmarks/bench_loop_oracle.py                   # 10 logs, ~4 min on 2 cores
+    .venv/bin/python benchmarks/bench_loop_oracle.py --logs 3 --jobs 1  # a quick look
+
+Per log (the logs of ``bench_graph.py``: simulator seeds 2013, 2014, ...; lambda = 1, default
+settings) the ``graph`` back-end runs once; then its batch smoother is solved again
+(``PoseGraph.smooth_with``) over the *same* added loops with parts of each loop's measurement
+replaced by the ground truth, and the smoothed Omega of each variant is reported:
+
+- ``measured``: the loops as added (the back-end's smoothed output);
+- ``no_loops``: the odometry chain alone (dead reckoning, Omega 1);
+- ``true``: every loop's relative pose ``z`` replaced by the true one, information unchanged;
+- ``true_plus_noise``: the true ``z`` moved by a draw from the loop's own covariance (what
+  loops whose stated covariance were honest would give; generator seeded per log);
+- ``true_translation``, ``true_heading``: one part true, the other measured;
+- ``along_removed``: the measured ``z`` with its error along the line from ``j`` to ``k``
+  removed (the matcher's overlap bias, ``bench_match_bias.py``);
+- ``good_only``: only the loops whose measured translation is within 0.1 m of the truth;
+- ``far_dropped``: only the loops less than ``far_gap`` (200) whisks apart.
+
+Also per log: the loops' error along ``j -> k`` and their measured-to-true distance ratio
+(median), by gap. Writes ``benchmarks/results/bench_loop_oracle.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "results" / "bench_loop_oracle.json"
+FIRST_SEED = 2013
+VARIANTS = (
+    "measured",
+    "no_loops",
+    "true",
+    "true_plus_noise",
+    "true_translation",
+    "true_heading",
+    "along_removed",
+    "good_only",
+    "far_dropped",
+)
+
+
+def log_name(seed: int) -> str:
+    return "shrewbot-arena" if seed == FIRST_SEED else f"shrewbot-arena@{seed}"
+
+
+def variants(loops, truth, far_gap: int, rng) -> dict[str, list]:
+    """The loop lists to re-solve with, by variant name (module doc)."""
+    from tslam import geometry
+
+    def true_z(lp):
+        return geometry.ominus(truth[lp.k], truth[lp.j])
+
+    def with_z(fn):
+        return [dataclasses.replace(lp, z=fn(lp)) for lp in loops]
+
+    def noisy(lp):
+        e = rng.multivariate_normal(np.zeros(3), np.linalg.inv(lp.information))
+        return geometry.compose(true_z(lp), e)  # the factor's residual is in k's frame
+
+    def along_removed(lp):
+        t = true_z(lp)
+        u = t[:2] / max(np.hypot(*t[:2]), 1e-12)
+        d = lp.z[:2] - t[:2]
+        d = d - (d @ u) * u
+        return np.array([t[0] + d[0], t[1] + d[1], lp.z[2]])
+
+    def error_m(lp):
+        return float(np.hypot(*(lp.z[:2] - true_z(lp)[:2])))
+
+    return {
+        "measured": list(loops),
+        "no_loops": [],
+        "true": with_z(true_z),
+        "true_plus_noise": with_z(noisy),
+        "true_translation": with_z(lambda lp: np.r_[true_z(lp)[:2], lp.z[2]]),
+        "true_heading": with_z(lambda lp: np.r_[lp.z[:2], true_z(lp)[2]]),
+        "along_removed": with_z(along_removed),
+        "good_only": [lp for lp in loops if error_m(lp) < 0.1],
+        "far_dropped": [lp for lp in loops if lp.k - lp.j < far_gap],
+    }
+
+
+def loop_errors(loops, truth) -> dict:
+    """Median error along ``j -> k`` and distance ratio of the loops, by gap."""
+    from tslam import geometry
+
+    out = {}
+    for name, lo, hi in (("12-39", 0, 40), ("40-199", 40, 200), ("200+", 200, None)):
+        sel = [lp for lp in loops if lp.k - lp.j >= lo and (hi is None or lp.k - lp.j < hi)]
+        if not sel:
+            out[name] = {"n": 0}
+            continue
+        z = np.array([lp.z for lp in sel])
+        t = np.array([geometry.ominus(truth[lp.k], truth[lp.j]) for lp in sel])
+        dist = np.maximum(np.hypot(t[:, 0], t[:, 1]), 1e-12)
+        along = np.sum((z[:, :2] - t[:, :2]) * t[:, :2], axis=1) / dist
+        out[name] = {
+            "n": len(sel),
+            "distance_median_m": float(np.median(dist)),
+            "along_median_m": float(np.median(along)),
+            "ratio_median": float(np.median(np.hypot(z[:, 0], z[:, 1]) / dist)),
+            "heading_error_median_rad": float(
+                np.median(np.abs(geometry.wrap_angle(z[:, 2] - t[:, 2])))
+            ),
+        }
+    return out
+
+
+def one(seed: int) -> dict:
+    from tslam import metrics, sources
+    from tslam.backends.base import make_backend
+
+    src = sources.open_source(log_name(seed), 1.0)
+    rng = np.random.default_rng(np.random.SeedSequence(0))
+    backend, _ = make_backend("graph", {}, src.context, rng)
+    for step in src.steps():
+        backend.step(step)
+    smoothed = backend.smoothed()
+    added = [lp for lp in backend.loops() if lp.status == "added"]
+    truth = src.ground_truth
+
+    def omega(poses):
+        m = metrics.evaluate(src.t, poses, (src.t, truth), (src.t, src.input_poses))
+        return float(m["omega"])
+
+    lists = variants(added, truth, backend.s.far_gap, np.random.default_rng(seed))
+    row = {"log_seed": seed, "loops_added": len(added), "omega": {}, "loops_used": {}}
+    for name in VARIANTS:
+        poses = smoothed if name == "measured" else backend.smooth_with(lists[name])
+        row["omega"][name] = omega(poses)
+        row["loops_used"][name] = len(lists[name])
+    row["loop_errors"] = loop_errors(added, truth)
+    return row
+
+
+def main(argv=None) -> dict:
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--logs", type=int, default=10, help="simulated logs (seeds 2013, 2014, ...)")
+    p.add_argument("--first-seed", type=int, default=FIRST_SEED)
+    p.add_argument("--jobs", type=int, default=2, help="logs run in parallel processes")
+    p.add_argument("--out", type=Path, default=OUT)
+    a = p.parse_args(argv)
+    seeds = list(range(a.first_seed, a.first_seed + a.logs))
+    with ProcessPoolExecutor(max_workers=a.jobs) as pool:
+        rows = list(tqdm(pool.map(one, seeds), total=len(seeds), desc="logs", unit="log"))
+    summary = {
+        name: {
+            "median": float(np.median([r["omega"][name] for r in rows])),
+            "max": float(np.max([r["omega"][name] for r in rows])),
+        }
+        for name in VARIANTS
+    }
+    print("smoothed Omega per log (" + " ".join(str(r["log_seed"]) for r in rows) + ")")
+    for name in VARIANTS:
+        per_log = " ".join(f"{r['omega'][name]:.2f}" for r in rows)
+        print(f"  {name:17s} {per_log}   median {summary[name]['median']:.3f}"
+              f"  max {summary[name]['max']:.2f}")  # fmt: skip
+    for gap in ("12-39", "40-199", "200+"):
+        ratios = [r["loop_errors"][gap].get("ratio_median") for r in rows]
+        ratios = [x for x in ratios if x is not None]
+        n = sum(r["loop_errors"][gap]["n"] for r in rows)
+        if ratios:
+            print(f"loops {gap} whisks apart: {n} in all, distance ratio median over logs "
+                  f"{np.median(ratios):.2f}")  # fmt: skip
+    out = {"what": __doc__.split("\n")[0], "logs": rows, "summary": summary}
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps(out, indent=1))
+    print(f"wrote {a.out}")
+    return out
+
+
+if __name__ == "__main__":
+    main()
