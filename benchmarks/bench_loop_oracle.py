@@ -17,7 +17,13 @@ replaced by the ground truth, and the smoothed Omega of each variant is reported
 - ``along_removed``: the measured ``z`` with its error along the line from ``j`` to ``k``
   removed (the matcher's overlap bias, ``bench_match_bias.py``);
 - ``good_only``: only the loops whose measured translation is within 0.1 m of the truth;
-- ``far_dropped``: only the loops less than ``far_gap`` (200) whisks apart.
+- ``far_dropped``: only the loops less than ``far_gap`` (200) whisks apart;
+- ``obstacle_far_true``: none of the back-end's loops, but one loop per keyframe whose submap
+  touched an obstacle (two of its whisks with a contact more than 5 cm from the wall, by ground
+  truth) to the nearest such keyframe at least ``far_gap`` whisks older within 0.15 m (true
+  positions), with the true relative pose and sigmas 2 cm, 2 cm, 0.03 rad: what a front end
+  that closed only far loops at obstacles, accurately, would give;
+- ``measured_plus_obstacle_far_true``: the back-end's loops and those together.
 
 Also per log: the loops' error along ``j -> k`` and their measured-to-true distance ratio
 (median), by gap. Writes ``benchmarks/results/bench_loop_oracle.json``.
@@ -45,7 +51,10 @@ VARIANTS = (
     "along_removed",
     "good_only",
     "far_dropped",
+    "obstacle_far_true",
+    "measured_plus_obstacle_far_true",
 )
+OBSTACLE_SIGMAS = np.array([0.02, 0.02, 0.03])
 
 
 def log_name(seed: int) -> str:
@@ -89,6 +98,37 @@ def variants(loops, truth, far_gap: int, rng) -> dict[str, list]:
     }
 
 
+def obstacle_loops(steps, truth, arena, interval: int, window: int, far_gap: int) -> list:
+    """True far loops between keyframes that touched an obstacle (module doc)."""
+    from tslam import geometry
+    from tslam.backends.pose_graph import Loop
+    from tslam.robot.arena import Arena
+
+    wall_only = Arena("wall", arena.wall)
+    touched = np.zeros(len(steps), bool)
+    for i, st in enumerate(steps):
+        if len(st.contacts):
+            world = geometry.transform_points(truth[i], st.contacts)
+            touched[i] = bool(np.any(wall_only.clearance(world) > 0.05))
+    kfs = [
+        k
+        for k in range(interval, len(steps), interval)
+        if touched[k - window + 1 : k + 1].sum() >= 2
+    ]
+    information = np.diag(1.0 / OBSTACLE_SIGMAS**2)
+    loops = []
+    for k in kfs:
+        older = [j for j in kfs if k - j >= far_gap]
+        if not older:
+            continue
+        d = np.hypot(*(truth[older, :2] - truth[k, :2]).T)
+        if d.min() < 0.15:
+            j = older[int(np.argmin(d))]
+            z = geometry.ominus(truth[k], truth[j])
+            loops.append(Loop(j, k, z, information, 1.0, 1.0, 0.0, status="added"))
+    return loops
+
+
 def loop_errors(loops, truth) -> dict:
     """Median error along ``j -> k`` and distance ratio of the loops, by gap."""
     from tslam import geometry
@@ -122,7 +162,8 @@ def one(seed: int) -> dict:
     src = sources.open_source(log_name(seed), 1.0)
     rng = np.random.default_rng(np.random.SeedSequence(0))
     backend, _ = make_backend("graph", {}, src.context, rng)
-    for step in src.steps():
+    steps = list(src.steps())
+    for step in steps:
         backend.step(step)
     smoothed = backend.smoothed()
     added = [lp for lp in backend.loops() if lp.status == "added"]
@@ -133,6 +174,12 @@ def one(seed: int) -> dict:
         return float(m["omega"])
 
     lists = variants(added, truth, backend.s.far_gap, np.random.default_rng(seed))
+    s = backend.s
+    obstacle = obstacle_loops(
+        steps, truth, src.context.arena, s.keyframe_interval, s.submap_steps, s.far_gap
+    )
+    lists["obstacle_far_true"] = obstacle
+    lists["measured_plus_obstacle_far_true"] = added + obstacle
     row = {"log_seed": seed, "loops_added": len(added), "omega": {}, "loops_used": {}}
     for name in VARIANTS:
         poses = smoothed if name == "measured" else backend.smooth_with(lists[name])
