@@ -56,6 +56,14 @@ def run_pair(log, lam, steps, **settings):
         },
         {"n_particles": 10, "mode": "localisation", "contact_point": "deflection"},
         {"n_particles": 6, "mode": "localisation", "solid_depth_m": 0.1, "p_miss": 0.1},
+        {
+            "n_particles": 6,
+            "mode": "localisation",
+            "localisation_model": "clearance",
+            "clearance_resolution_m": 0.01,
+            "free_weight": 0.3,
+            "likelihood_gain": 0.5,
+        },
     ],
 )
 def test_fast_filter_agrees_with_reference(short_log, settings):
@@ -312,3 +320,61 @@ def test_weighted_mean_pose_wraps_headings():
 
     poses = np.array([[0.0, 0.0, np.pi - 0.1], [2.0, 4.0, -np.pi + 0.1]])
     np.testing.assert_allclose(weighted_mean_pose(poses, np.array([0.5, 0.5])), [1, 2, np.pi])
+
+
+def heading_profile(log, settings, offsets):
+    """At each whisk with 3 or more contacts, the head turned about its true position by
+    ``offsets``: the offset of the highest likelihood under ``settings`` (localisation)."""
+    from tslam.backends.particle_filter import free_group_size
+
+    src = sources.open_source(log, 1.0)
+    truth = src.ground_truth
+    pf = ParticleFilter(
+        src.context, np.random.default_rng(0), mode="localisation", n_particles=len(offsets),
+        **settings,
+    )  # fmt: skip
+    m, best = pf.model, []
+    for n, st in enumerate(src.steps()):
+        if n == 0 or st.extras["contact"].sum() < 3:
+            continue
+        pf.poses = np.repeat(truth[n][None], len(offsets), axis=0)
+        pf.poses[:, 2] += offsets
+        pf._trig = (np.cos(pf.poses[:, 2]), np.sin(pf.poses[:, 2]))
+        if m.clearance is not None:
+            ll = pf._clearance_log_likelihood(st)
+        else:
+            ll = pf.grids.log_likelihood(
+                pf.poses, st.contacts, st.free, m.log_p, m.log_1mp, pf._trig,
+                free_group_size(st), 0.0,
+            )  # fmt: skip
+        best.append(offsets[np.argmax(ll)])
+    return np.abs(best)
+
+
+def test_the_clearance_model_finds_the_true_heading_where_the_feathered_map_does_not(long_log):
+    """The paper's model puts a contact at the tip, beyond a corner that the shaft touches, and
+    reads free tips beside surfaces in the feathered band: at the true position its best
+    heading is off (measured: within 0.05 rad at 14 % of the whisks, median 0.15 rad). Scoring
+    the shafts against the true geometry's distance finds it (70 %, median 0)."""
+    offsets = np.linspace(-0.3, 0.3, 13)
+    feathered = heading_profile(long_log, {}, offsets)
+    clearance = heading_profile(
+        long_log,
+        {"localisation_model": "clearance", "free_weight": 0.05, "clearance_resolution_m": 0.01},
+        offsets,
+    )
+    assert len(clearance) > 200
+    assert np.mean(clearance <= 0.05) > 0.6
+    assert np.mean(clearance <= 0.05) > 3 * np.mean(feathered <= 0.05)
+    assert np.median(clearance) < np.median(feathered)
+
+
+def test_the_clearance_model_needs_whisker_sweeps():
+    from tslam.robot.arena import load_arena
+
+    ctx = RunContext(
+        "laser", np.zeros(3), 2, 1.0, np.full(3, 0.01), arena=load_arena("shrewbot-arena")
+    )
+    with pytest.raises(TslamError, match="whisker array"):
+        ParticleFilter(ctx, np.random.default_rng(0), mode="localisation",
+                       localisation_model="clearance")  # fmt: skip

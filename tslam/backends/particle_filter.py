@@ -160,11 +160,36 @@ class Settings(pydantic.BaseModel):
     p_free_space: float = pydantic.Field(
         0.1, gt=0, lt=1, description="localisation map, in free space"
     )
+    localisation_model: Literal["feathered", "clearance"] = pydantic.Field(
+        "feathered",
+        description="localisation: score against the feathered map at the tips (the paper), "
+        "or against the true geometry's signed distance along the whiskers' shafts",
+    )
+    clearance_resolution_m: float = pydantic.Field(
+        0.005, gt=0, description="localisation_model=clearance: cell of the distance map, m"
+    )
+    shaft_fractions: tuple[float, ...] = pydantic.Field(
+        (0.4, 0.7, 1.0), description="clearance model: points along each shaft (1 = the tip)"
+    )
+    contact_sigma_m: float = pydantic.Field(
+        0.015, gt=0, description="clearance model: the touching shaft's nearest approach, m"
+    )
+    contact_floor: float = pydantic.Field(
+        0.05, ge=0, lt=1, description="clearance model: least likelihood of a contact"
+    )
+    free_sigma_m: float = pydantic.Field(
+        0.02, gt=0, description="clearance model: a swept shaft point's distance noise, m"
+    )
+    free_floor: float = pydantic.Field(
+        0.1, ge=0, lt=1, description="clearance model: least likelihood of a swept point"
+    )
 
     @pydantic.model_validator(mode="after")
     def _bounds(self):
         if not self.p_min < self.p_prior < self.p_max:
             raise ValueError("need p_min < p_prior < p_max")
+        if not self.shaft_fractions or not all(0 < f <= 1 for f in self.shaft_fractions):
+            raise ValueError("shaft_fractions: one or more numbers in (0, 1]")
         return self
 
 
@@ -183,6 +208,9 @@ class Model:
     blob_reach_m: float
     base: np.ndarray | None  # (ny, nx) localisation map, units, or None
     score_free: bool = True  # False when the free points' weight is 0
+    clearance: np.ndarray | None = None  # (ny, nx) signed distance, m (clearance model)
+    clearance_spec: grid.GridSpec | None = None
+    free_weight: float = 1.0
 
 
 def map_centre(setting, context: RunContext) -> np.ndarray:
@@ -211,11 +239,16 @@ def build_model(context: RunContext, s: Settings) -> Model:
         raise TslamError(
             "mode=localisation needs the true map: a log that carries its arena (simulated logs do)"
         )
-    spec = grid.GridSpec.centred(
-        map_centre(s.map_centre, context), s.extent_m, s.resolution_m, s.tile_cells
-    )
+    centre = map_centre(s.map_centre, context)
+    spec = grid.GridSpec.centred(centre, s.extent_m, s.resolution_m, s.tile_cells)
     l_min, l_max = (int(v) for v in grid.units_from_probability([s.p_min, s.p_max]))
     base = None
+    clearance_map = clearance_spec = None
+    if s.mode == "localisation" and s.localisation_model == "clearance":
+        if context.array is None:
+            raise TslamError("localisation_model=clearance needs a whisker array (whisker logs)")
+        clearance_spec = grid.GridSpec.centred(centre, s.extent_m, s.clearance_resolution_m)
+        clearance_map = grid.rasterise_clearance(context.arena, clearance_spec)
     if s.mode == "localisation":
         clearance = grid.rasterise_clearance(context.arena, spec)
         p = grid.feathered_map(clearance, s.feather_m, s.p_solid, s.p_free_space, s.solid_depth_m)
@@ -245,7 +278,65 @@ def build_model(context: RunContext, s: Settings) -> Model:
         blob_reach_m=s.blob_cutoff * s.r_blob + s.resolution_m,
         base=base,
         score_free=free_weight > 0,
+        clearance=clearance_map,
+        clearance_spec=clearance_spec,
+        free_weight=free_weight,
     )
+
+
+def shaft_points(step: Step, context: RunContext, fractions) -> tuple[np.ndarray, np.ndarray]:
+    """The clearance model's points: ``(W, S, F, 2)`` head frame, each whisker's shaft at
+    each of its ``S`` sweep samples (``step.extras["sweep_tips"]``) at ``fractions`` of the way
+    from its base to its tip, and ``(W, S)`` which samples were swept free (all but a touching
+    whisker's last, the contact)."""
+    tips = step.extras.get("sweep_tips")
+    hit = step.extras.get("contact")
+    if tips is None or hit is None:
+        raise TslamError(
+            f"step {step.index}: localisation_model=clearance needs the whiskers' sweeps "
+            "(extras 'sweep_tips' and 'contact': whisker logs)"
+        )
+    tips = np.asarray(tips, dtype=float)
+    hit = np.asarray(hit, dtype=bool)
+    base = np.asarray(context.array.base, dtype=float)[:, :2]
+    f = np.asarray(fractions, dtype=float)
+    pts = base[:, None, None, :] + (tips[:, :, None, :] - base[:, None, None, :]) * f[:, None]
+    swept = np.ones(tips.shape[:2], dtype=bool)
+    swept[hit, -1] = False
+    return pts, swept
+
+
+def bilinear(spec: grid.GridSpec, values: np.ndarray, x, y) -> np.ndarray:
+    """``values`` (cell centres of ``spec``) interpolated at world points, clamped at edges."""
+    fx = (np.asarray(x) - spec.origin[0]) / spec.resolution - 0.5
+    fy = (np.asarray(y) - spec.origin[1]) / spec.resolution - 0.5
+    ix = np.clip(np.floor(fx).astype(np.int64), 0, spec.nx - 2)
+    iy = np.clip(np.floor(fy).astype(np.int64), 0, spec.ny - 2)
+    ax, ay = np.clip(fx - ix, 0.0, 1.0), np.clip(fy - iy, 0.0, 1.0)
+    return (
+        values[iy, ix] * (1 - ax) * (1 - ay)
+        + values[iy, ix + 1] * ax * (1 - ay)
+        + values[iy + 1, ix] * (1 - ax) * ay
+        + values[iy + 1, ix + 1] * ax * ay
+    )
+
+
+def clearance_terms(s: Settings, d: np.ndarray, swept: np.ndarray, hit: np.ndarray):
+    """Log-likelihood terms of one particle's shaft distances ``d`` ``(W, S, F)`` (or of many,
+    ``(N, W, S, F)``): the swept points, each free with probability ``Phi(d / free_sigma)``
+    (floored by ``free_floor``), summed; and each touching whisker's nearest approach at
+    contact ``min_F d``, ``log(contact_floor + exp(-min^2 / 2 contact_sigma^2))``, summed."""
+    from scipy.special import log_ndtr
+
+    lead = d.shape[:-3]
+    ef = s.free_floor
+    free_ll = np.logaddexp(
+        np.log1p(-ef) + log_ndtr(d / s.free_sigma_m), np.log(ef) if ef else -np.inf
+    )
+    free_sum = np.where(swept[..., None], free_ll, 0.0).reshape(*lead, -1).sum(axis=-1)
+    nearest = d[..., hit, -1, :].min(axis=-1)  # (..., K)
+    contact_ll = np.log(s.contact_floor + np.exp(-0.5 * (nearest / s.contact_sigma_m) ** 2))
+    return free_sum, contact_ll.sum(axis=-1)
 
 
 def observations(step: Step) -> tuple[np.ndarray, np.ndarray]:
@@ -441,16 +532,32 @@ class ParticleFilter:
             return None
         if not m.score_free:  # every free point would add log(1) = 0
             free = free[:0]
-        loglik = self.grids.log_likelihood(
-            self.poses, contacts, free, m.log_p, m.log_1mp, self._trig, free_group_size(step),
-            s.p_miss,
-        )  # fmt: skip
+        if m.clearance is not None:
+            loglik = self._clearance_log_likelihood(step)
+        else:
+            loglik = self.grids.log_likelihood(
+                self.poses, contacts, free, m.log_p, m.log_1mp, self._trig, free_group_size(step),
+                s.p_miss,
+            )  # fmt: skip
         self.log_w = normalised_log_weights(self.log_w + s.likelihood_gain * loglik)
         w = np.exp(self.log_w)
         self.best = int(np.argmax(w))
         self.last_weights = w
         self._neff.append(float(1.0 / np.sum(w * w)))
         return w
+
+    def _clearance_log_likelihood(self, step: Step) -> np.ndarray:
+        """``localisation_model=clearance``: :func:`clearance_terms` of every particle."""
+        s, m = self.settings, self.model
+        pts, swept = shaft_points(step, self.context, s.shaft_fractions)
+        c, sn = self._trig
+        hx, hy = pts[..., 0].ravel(), pts[..., 1].ravel()
+        wx = self.poses[:, 0, None] + c[:, None] * hx - sn[:, None] * hy
+        wy = self.poses[:, 1, None] + sn[:, None] * hx + c[:, None] * hy
+        d = bilinear(m.clearance_spec, m.clearance, wx, wy).reshape(self.n, *pts.shape[:3])
+        hit = np.asarray(step.extras["contact"], dtype=bool)
+        free_sum, contact_sum = clearance_terms(s, d, swept, hit)
+        return m.free_weight * free_sum + contact_sum
 
     def _output(self, w: np.ndarray | None) -> np.ndarray:
         """3. The output pose: the highest-posterior particle, or the weighted mean (circular

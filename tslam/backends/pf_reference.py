@@ -66,6 +66,55 @@ def log_likelihood(
     return total
 
 
+def clearance_log_likelihood(model: Model, s: Settings, pose, step: Step, array) -> float:
+    """Step 2 for one particle under ``localisation_model=clearance``, point by point: every
+    shaft point of every sweep sample, placed by ``pose``, its signed distance interpolated
+    bilinearly between the four nearest cell centres; a swept point scores
+    ``log((1 - free_floor) Phi(d / free_sigma) + free_floor)`` (times the free weight), a touching
+    whisker's contact ``log(contact_floor + exp(-m^2 / 2 contact_sigma^2))`` with ``m`` the
+    least distance along its shaft at contact."""
+    from scipy.special import ndtr
+
+    spec, values = model.clearance_spec, model.clearance
+    tips = np.asarray(step.extras["sweep_tips"], dtype=float)
+    hit = np.asarray(step.extras["contact"], dtype=bool)
+    c, sn = np.cos(pose[2]), np.sin(pose[2])
+
+    def distance(hx: float, hy: float) -> float:
+        wx = pose[0] + c * hx - sn * hy
+        wy = pose[1] + sn * hx + c * hy
+        fx = (wx - spec.origin[0]) / spec.resolution - 0.5
+        fy = (wy - spec.origin[1]) / spec.resolution - 0.5
+        ix = min(max(int(np.floor(fx)), 0), spec.nx - 2)
+        iy = min(max(int(np.floor(fy)), 0), spec.ny - 2)
+        ax, ay = min(max(fx - ix, 0.0), 1.0), min(max(fy - iy, 0.0), 1.0)
+        return float(
+            (1 - ax) * (1 - ay) * values[iy, ix]
+            + ax * (1 - ay) * values[iy, ix + 1]
+            + (1 - ax) * ay * values[iy + 1, ix]
+            + ax * ay * values[iy + 1, ix + 1]
+        )
+
+    free_total, contact_total = 0.0, 0.0
+    for w in range(tips.shape[0]):
+        bx, by = float(array.base[w, 0]), float(array.base[w, 1])
+        for a in range(tips.shape[1]):
+            ds = [
+                distance(bx + f * (tips[w, a, 0] - bx), by + f * (tips[w, a, 1] - by))
+                for f in s.shaft_fractions
+            ]
+            if hit[w] and a == tips.shape[1] - 1:
+                m = min(ds)
+                contact_total += float(
+                    np.log(s.contact_floor + np.exp(-0.5 * (m / s.contact_sigma_m) ** 2))
+                )
+            else:
+                for d in ds:
+                    p_free = float(ndtr(d / s.free_sigma_m))
+                    free_total += float(np.log((1 - s.free_floor) * p_free + s.free_floor))
+    return model.free_weight * free_total + contact_total
+
+
 def fuse(
     model: Model, dense, pose, cos_t, sin_t, contacts, free, directions=None, free_last=False
 ) -> None:
@@ -147,22 +196,30 @@ class ReferenceParticleFilter:
 
         self.last_indexes = None
         if self.n > 1:
-            loglik = np.array(
-                [
-                    log_likelihood(
-                        m,
-                        self.maps[i],
-                        self.poses[i],
-                        cos_t[i],
-                        sin_t[i],
-                        contacts,
-                        free,
-                        free_group_size(step),
-                        s.p_miss,
-                    )
-                    for i in range(self.n)
-                ]
-            )
+            if m.clearance is not None:
+                loglik = np.array(
+                    [
+                        clearance_log_likelihood(m, s, self.poses[i], step, self.context.array)
+                        for i in range(self.n)
+                    ]
+                )
+            else:
+                loglik = np.array(
+                    [
+                        log_likelihood(
+                            m,
+                            self.maps[i],
+                            self.poses[i],
+                            cos_t[i],
+                            sin_t[i],
+                            contacts,
+                            free,
+                            free_group_size(step),
+                            s.p_miss,
+                        )
+                        for i in range(self.n)
+                    ]
+                )
             log_w = normalised_log_weights(self.log_w + s.likelihood_gain * loglik)
             w = np.exp(log_w)
             self.last_weights = w
