@@ -64,6 +64,16 @@ def run_pair(log, lam, steps, **settings):
             "free_weight": 0.3,
             "likelihood_gain": 0.5,
         },
+        {
+            "n_particles": 5,
+            "mode": "localisation",
+            "localisation_model": "clearance",
+            "clearance_resolution_m": 0.01,
+            "contact_floor": 0.0,
+            "free_floor": 0.0,
+            "shaft_fractions": (0.5, 1.0),
+            "likelihood_gain": 0.1,
+        },
     ],
 )
 def test_fast_filter_agrees_with_reference(short_log, settings):

@@ -335,7 +335,8 @@ def clearance_terms(s: Settings, d: np.ndarray, swept: np.ndarray, hit: np.ndarr
     )
     free_sum = np.where(swept[..., None], free_ll, 0.0).reshape(*lead, -1).sum(axis=-1)
     nearest = d[..., hit, -1, :].min(axis=-1)  # (..., K)
-    contact_ll = np.log(s.contact_floor + np.exp(-0.5 * (nearest / s.contact_sigma_m) ** 2))
+    floor = np.log(s.contact_floor) if s.contact_floor else -np.inf
+    contact_ll = np.logaddexp(floor, -0.5 * (nearest / s.contact_sigma_m) ** 2)
     return free_sum, contact_ll.sum(axis=-1)
 
 

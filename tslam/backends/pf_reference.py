@@ -66,6 +66,10 @@ def log_likelihood(
     return total
 
 
+def log_or_minus_inf(x: float) -> float:
+    return float(np.log(x)) if x > 0 else -np.inf
+
+
 def clearance_log_likelihood(model: Model, s: Settings, pose, step: Step, array) -> float:
     """Step 2 for one particle under ``localisation_model=clearance``, point by point: every
     shaft point of every sweep sample, placed by ``pose``, its signed distance interpolated
@@ -73,7 +77,7 @@ def clearance_log_likelihood(model: Model, s: Settings, pose, step: Step, array)
     ``log((1 - free_floor) Phi(d / free_sigma) + free_floor)`` (times the free weight), a touching
     whisker's contact ``log(contact_floor + exp(-m^2 / 2 contact_sigma^2))`` with ``m`` the
     least distance along its shaft at contact."""
-    from scipy.special import ndtr
+    from scipy.special import log_ndtr
 
     spec, values = model.clearance_spec, model.clearance
     tips = np.asarray(step.extras["sweep_tips"], dtype=float)
@@ -106,12 +110,18 @@ def clearance_log_likelihood(model: Model, s: Settings, pose, step: Step, array)
             if hit[w] and a == tips.shape[1] - 1:
                 m = min(ds)
                 contact_total += float(
-                    np.log(s.contact_floor + np.exp(-0.5 * (m / s.contact_sigma_m) ** 2))
+                    np.logaddexp(
+                        log_or_minus_inf(s.contact_floor), -0.5 * (m / s.contact_sigma_m) ** 2
+                    )
                 )
             else:
                 for d in ds:
-                    p_free = float(ndtr(d / s.free_sigma_m))
-                    free_total += float(np.log((1 - s.free_floor) * p_free + s.free_floor))
+                    log_p_free = float(log_ndtr(d / s.free_sigma_m))
+                    free_total += float(
+                        np.logaddexp(
+                            np.log1p(-s.free_floor) + log_p_free, log_or_minus_inf(s.free_floor)
+                        )
+                    )
     return model.free_weight * free_total + contact_total
 
 
