@@ -222,6 +222,13 @@ def test_settings_are_checked(short_log):
         make_backend("pf", {"particles": 3}, ctx, np.random.default_rng(0))
     with pytest.raises(UsageError):
         make_backend("pf", {"p_prior": 0.001}, ctx, np.random.default_rng(0))
+    with pytest.raises(UsageError, match="mode=localisation only"):
+        make_backend("pf", {"localisation_model": "clearance"}, ctx, np.random.default_rng(0))
+    with pytest.raises(UsageError, match="shaft_fractions"):
+        make_backend(
+            "pf", {"mode": "localisation", "shaft_fractions": (0.5, 1.2)}, ctx,
+            np.random.default_rng(0),
+        )  # fmt: skip
     bare = RunContext("whisker", np.zeros(3), 10, 1.0, np.ones(3) * 0.01)
     with pytest.raises(TslamError, match="localisation"):
         ParticleFilter(bare, np.random.default_rng(0), mode="localisation")

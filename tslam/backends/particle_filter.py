@@ -188,6 +188,8 @@ class Settings(pydantic.BaseModel):
     def _bounds(self):
         if not self.p_min < self.p_prior < self.p_max:
             raise ValueError("need p_min < p_prior < p_max")
+        if self.localisation_model != "feathered" and self.mode != "localisation":
+            raise ValueError("localisation_model applies to mode=localisation only")
         if not self.shaft_fractions or not all(0 < f <= 1 for f in self.shaft_fractions):
             raise ValueError("shaft_fractions: one or more numbers in (0, 1]")
         return self
