@@ -165,8 +165,9 @@ def main(argv=None) -> dict:
         "logs": rows,
         "summary": summarise(rows),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    from tslam.report import write_json
+
+    write_json(args.out, out)
     s = out["summary"]
     print(
         f"Omega smoothed median {s['omega_smoothed']['median']:.3f} max "

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import tempfile
 import time
 from pathlib import Path
@@ -110,8 +109,9 @@ def main(argv=None) -> dict:
         "runs": rows,
         "summary": summary,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    from tslam.report import write_json
+
+    write_json(args.out, out)
     print(f"wrote {args.out}")
     return out
 

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
@@ -223,8 +222,9 @@ def main(argv=None) -> dict:
             print(f"loops {gap} whisks apart: {n} in all, distance ratio median over logs "
                   f"{np.median(ratios):.2f}")  # fmt: skip
     out = {"what": __doc__.split("\n")[0], "logs": rows, "summary": summary}
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(out, indent=1))
+    from tslam.report import write_json
+
+    write_json(a.out, out)
     print(f"wrote {a.out}")
     return out
 

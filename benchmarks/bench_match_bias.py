@@ -173,8 +173,9 @@ def main(argv=None) -> dict:
                 f"{v['error_median_m'] * 100:.1f} cm, distance ratio {v['ratio_median']:.2f} "
                 f"({v['n']} loops over 5 cm)"
             )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    from tslam.report import write_json
+
+    write_json(args.out, out)
     print(f"wrote {args.out}")
     return out
 

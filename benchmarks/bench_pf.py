@@ -156,8 +156,9 @@ def main(argv=None) -> int:
         "note": "wall and CPU time per whisk on a machine shared with other jobs: see "
         "load_average_1min; the first step (numba cache load) is excluded from medians",
     }
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "bench_pf.json").write_text(json.dumps(summary, indent=2) + "\n")
+    from tslam.report import write_json
+
+    write_json(RESULTS / "bench_pf.json", summary)
     print(f"wrote {RESULTS / 'bench_pf.json'}")
     return 0
 

@@ -13,7 +13,6 @@ relative pose. Also timed: the correlative search itself.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -97,8 +96,9 @@ def main(n_pairs: int = 80) -> dict:
 
 if __name__ == "__main__":
     result = main(int(sys.argv[1]) if len(sys.argv) > 1 else 80)
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(result, indent=2) + "\n")
+    from tslam.report import write_json
+
+    write_json(OUT, result)
     print(f"{result['n_pairs']} submap pairs of the default log")
     print(f"{'method':24s} {'trans med':>10s} {'p90':>8s} {'rot med':>9s} {'p90':>8s} {'ms':>7s}")
     for name, m in result["methods"].items():

@@ -13,7 +13,6 @@ and the statistics outside the documented ranges (for the default recipe only).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -62,9 +61,9 @@ def main(argv=None) -> int:
         )
     secs = [r["seconds"] for r in rows]
     summary = {"median_seconds": float(np.median(secs)), "runs": rows}
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    out = RESULTS / "bench_simulator.json"
-    out.write_text(json.dumps(summary, indent=1) + "\n")
+    from tslam.report import write_json
+
+    out = write_json(RESULTS / "bench_simulator.json", summary)
     print(f"median {summary['median_seconds']:.1f} s per 2857-whisk run; wrote {out}")
     return 0
 

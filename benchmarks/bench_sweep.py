@@ -27,7 +27,6 @@ what a user sees on this machine).
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import shutil
@@ -207,9 +206,9 @@ def main(argv=None) -> int:
         "trials": trials,
         "python": sys.version.split()[0],
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    from tslam.report import write_json
+
+    out = write_json(args.out, summary, sort_keys=True)
     print(
         f"speedup 1 -> 2 workers: {summary['speedup']:.2f}x (target >= 1.8; each repeat "
         f"{', '.join(f'{s:.2f}' for s in speedups)}); harness overhead per worker (max over "

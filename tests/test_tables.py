@@ -148,3 +148,13 @@ def test_the_command(tmp_path, capsys):
     assert "ms_per_step" not in out
     assert cli.main(["table", str(tmp_path / "nothing")]) == 2
     assert "is not a sweep folder" in capsys.readouterr().err
+
+
+def test_write_json_makes_folders_and_round_trips(tmp_path):
+    from tslam.report import write_json
+
+    path = write_json(tmp_path / "a" / "b" / "r.json", {"z": 1, "a": [1.5, None]}, sort_keys=True)
+    text = path.read_text()
+    assert path == tmp_path / "a" / "b" / "r.json" and text.endswith("}\n")
+    assert json.loads(text) == {"z": 1, "a": [1.5, None]}
+    assert text.index('"a"') < text.index('"z"')  # sorted keys
