@@ -62,6 +62,7 @@ from typing import Literal
 
 import numpy as np
 import pydantic
+from scipy.special import log_ndtr
 
 from tslam import geometry, grid, resampling
 from tslam.backends.base import GridMap, RunContext, Step
@@ -328,8 +329,6 @@ def clearance_terms(s: Settings, d: np.ndarray, swept: np.ndarray, hit: np.ndarr
     ``(N, W, S, F)``): the swept points, each free with probability ``Phi(d / free_sigma)``
     (floored by ``free_floor``), summed; and each touching whisker's nearest approach at
     contact ``min_F d``, ``log(contact_floor + exp(-min^2 / 2 contact_sigma^2))``, summed."""
-    from scipy.special import log_ndtr
-
     lead = d.shape[:-3]
     ef = s.free_floor
     free_ll = np.logaddexp(

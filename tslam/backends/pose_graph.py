@@ -586,11 +586,7 @@ class PoseGraph:
             if lp.status in want
             or (self.s.smoother_loops == "verified" and lp.reason == "inconsistent")
         ]
-        robust = self._smoother_kernel()
-        batch, index = self._batch(initial, used, robust)
-        result = batch.optimize("gnc" if self.s.smoother == "gnc" and used else "lm")
-        _, poses = batch.estimates()
-        weights = result.weights[index] if index else np.zeros(0)
+        result, poses, weights = self._solve(initial, used)
         pruned = 0
         checks = self.s.prune_chi2 is not None or self.s.odometry_check_chi2 is not None
         for _ in range(self.s.prune_rounds if checks else 0):
@@ -611,10 +607,7 @@ class PoseGraph:
                 lp.status = "rejected"
             pruned += len(bad)
             used = [lp for lp in used if lp.status != "rejected"]
-            batch, index = self._batch(initial, used, robust)
-            result = batch.optimize("gnc" if self.s.smoother == "gnc" and used else "lm")
-            _, poses = batch.estimates()
-            weights = result.weights[index] if index else np.zeros(0)
+            result, poses, weights = self._solve(initial, used)
         for lp, w in zip(used, weights, strict=True):
             lp.smoother_weight = float(w)
         self._smoother_info = {
@@ -639,16 +632,18 @@ class PoseGraph:
         truer loops give? ``benchmarks/bench_loop_oracle.py``); no pruning, and the back-end's
         own state and outputs are left as they were."""
         self.opt.update()
-        loops = list(loops)
-        initial = self._estimates(np.arange(len(self._dr)))
-        batch, _ = self._batch(initial, loops, self._smoother_kernel())
-        batch.optimize("gnc" if self.s.smoother == "gnc" and loops else "lm")
-        return batch.estimates()[1]
+        return self._solve(self._estimates(np.arange(len(self._dr))), list(loops))[1]
 
-    def _smoother_kernel(self) -> str | None:
+    def _solve(self, initial, loops):
+        """One batch solve from ``initial`` over the odometry and ``loops`` with the
+        ``smoother`` and its kernel: ``(result, poses (N, 3), the loops' final weights)``."""
+        robust = None
         if self.s.smoother == "robust-lm" and self.s.robust_kernel != "none":
-            return self.s.robust_kernel
-        return None
+            robust = self.s.robust_kernel
+        batch, index = self._batch(initial, loops, robust)
+        result = batch.optimize("gnc" if self.s.smoother == "gnc" and loops else "lm")
+        weights = result.weights[index] if index else np.zeros(0)
+        return result, batch.estimates()[1], weights
 
     def _odometry_chi2(self, j: int, k: int, poses) -> float:
         """How far the smoothed ``k (-) j`` left dead reckoning's, in the odometry's own
