@@ -395,3 +395,15 @@ def test_the_clearance_model_needs_whisker_sweeps():
     with pytest.raises(TslamError, match="whisker array"):
         ParticleFilter(ctx, np.random.default_rng(0), mode="localisation",
                        localisation_model="clearance")  # fmt: skip
+
+
+def test_the_kernels_log_ndtr_matches_scipys():
+    """The clearance kernel's ``log Phi``: erfc in the middle, log1p of the upper tail, the
+    asymptotic series far below (where erfc underflows), against scipy's ``log_ndtr``."""
+    from scipy.special import log_ndtr
+
+    from tslam.backends.particle_filter import _log_ndtr
+
+    x = np.r_[np.linspace(-60, 12, 4001), -20.0, -19.999999, 0.0, 37.0]
+    ours = np.array([_log_ndtr(v) for v in x])
+    np.testing.assert_allclose(ours, log_ndtr(x), rtol=1e-12, atol=1e-300)

@@ -57,12 +57,13 @@ maths plainly with whole per-particle maps, and the tests check the two agree.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from typing import Literal
 
+import numba
 import numpy as np
 import pydantic
-from scipy.special import log_ndtr
 
 from tslam import geometry, grid, resampling
 from tslam.backends.base import GridMap, RunContext, Step
@@ -309,36 +310,95 @@ def shaft_points(step: Step, context: RunContext, fractions) -> tuple[np.ndarray
     return pts, swept
 
 
-def bilinear(spec: grid.GridSpec, values: np.ndarray, x, y) -> np.ndarray:
-    """``values`` (cell centres of ``spec``) interpolated at world points, clamped at edges."""
-    fx = (np.asarray(x) - spec.origin[0]) / spec.resolution - 0.5
-    fy = (np.asarray(y) - spec.origin[1]) / spec.resolution - 0.5
-    ix = np.clip(np.floor(fx).astype(np.int64), 0, spec.nx - 2)
-    iy = np.clip(np.floor(fy).astype(np.int64), 0, spec.ny - 2)
-    ax, ay = np.clip(fx - ix, 0.0, 1.0), np.clip(fy - iy, 0.0, 1.0)
-    return (
-        values[iy, ix] * (1 - ax) * (1 - ay)
-        + values[iy, ix + 1] * ax * (1 - ay)
-        + values[iy + 1, ix] * (1 - ax) * ay
-        + values[iy + 1, ix + 1] * ax * ay
-    )
+_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
-def clearance_terms(s: Settings, d: np.ndarray, swept: np.ndarray, hit: np.ndarray):
-    """Log-likelihood terms of one particle's shaft distances ``d`` ``(W, S, F)`` (or of many,
-    ``(N, W, S, F)``): the swept points, each free with probability ``Phi(d / free_sigma)``
-    (floored by ``free_floor``), summed; and each touching whisker's nearest approach at
-    contact ``min_F d``, ``log(contact_floor + exp(-min^2 / 2 contact_sigma^2))``, summed."""
-    lead = d.shape[:-3]
-    ef = s.free_floor
-    free_ll = np.logaddexp(
-        np.log1p(-ef) + log_ndtr(d / s.free_sigma_m), np.log(ef) if ef else -np.inf
-    )
-    free_sum = np.where(swept[..., None], free_ll, 0.0).reshape(*lead, -1).sum(axis=-1)
-    nearest = d[..., hit, -1, :].min(axis=-1)  # (..., K)
-    floor = np.log(s.contact_floor) if s.contact_floor else -np.inf
-    contact_ll = np.logaddexp(floor, -0.5 * (nearest / s.contact_sigma_m) ** 2)
-    return free_sum, contact_ll.sum(axis=-1)
+@numba.njit(cache=True, inline="always")
+def _log_ndtr(x: float) -> float:
+    """``log Phi(x)`` to double precision: ``erfc`` in the middle, ``log1p`` of the small upper
+    tail, and the asymptotic series ``-x^2/2 - log(-x sqrt(2 pi)) + log(1 - 1/x^2 + 3/x^4 ...)``
+    below -20 (where ``erfc`` underflows; the series' next term is under 1e-10 there)."""
+    if x > 0.0:
+        return math.log1p(-0.5 * math.erfc(x / math.sqrt(2.0)))
+    if x > -20.0:
+        return math.log(0.5 * math.erfc(-x / math.sqrt(2.0)))
+    r = 1.0 / (x * x)
+    series = 1.0 - r * (1.0 - 3.0 * r * (1.0 - 5.0 * r * (1.0 - 7.0 * r * (1.0 - 9.0 * r))))
+    return -0.5 * x * x - math.log(-x) - _LOG_SQRT_2PI + math.log(series)
+
+
+@numba.njit(cache=True, inline="always")
+def _logaddexp(a: float, b: float) -> float:
+    if a == -np.inf:
+        return b
+    if b == -np.inf:
+        return a
+    top = max(a, b)
+    return top + math.log1p(math.exp(-abs(a - b)))
+
+
+@numba.njit(cache=True)
+def _clearance_kernel(
+    poses, pts, swept, hit, values, ox, oy, res, free_sigma, free_floor, contact_sigma,
+    log_contact_floor, free_weight,
+):  # fmt: skip
+    """:func:`clearance_log_likelihood` for every particle: ``(N,)``."""
+    n, nw, ns, nf = poses.shape[0], pts.shape[0], pts.shape[1], pts.shape[2]
+    ny, nx = values.shape
+    out = np.empty(n)
+    for i in range(n):
+        c, sn = math.cos(poses[i, 2]), math.sin(poses[i, 2])
+        free_sum, contact_sum = 0.0, 0.0
+        for w in range(nw):
+            for a in range(ns):
+                nearest = np.inf
+                for f in range(nf):
+                    hx, hy = pts[w, a, f, 0], pts[w, a, f, 1]
+                    fx = (poses[i, 0] + c * hx - sn * hy - ox) / res - 0.5
+                    fy = (poses[i, 1] + sn * hx + c * hy - oy) / res - 0.5
+                    ix = min(max(int(math.floor(fx)), 0), nx - 2)
+                    iy = min(max(int(math.floor(fy)), 0), ny - 2)
+                    ax = min(max(fx - ix, 0.0), 1.0)
+                    ay = min(max(fy - iy, 0.0), 1.0)
+                    d = (
+                        values[iy, ix] * (1 - ax) * (1 - ay)
+                        + values[iy, ix + 1] * ax * (1 - ay)
+                        + values[iy + 1, ix] * (1 - ax) * ay
+                        + values[iy + 1, ix + 1] * ax * ay
+                    )
+                    if swept[w, a] and free_floor > 0.0:  # one erfc and one log
+                        phi = 0.5 * math.erfc(-d / (free_sigma * math.sqrt(2.0)))
+                        free_sum += math.log(free_floor + (1.0 - free_floor) * phi)
+                    elif swept[w, a]:
+                        free_sum += _log_ndtr(d / free_sigma)
+                    nearest = min(nearest, d)
+                if hit[w] and a == ns - 1:
+                    z = nearest / contact_sigma
+                    contact_sum += _logaddexp(log_contact_floor, -0.5 * z * z)
+        out[i] = free_weight * free_sum + contact_sum
+    return out
+
+
+def clearance_log_likelihood(
+    s: Settings, m: Model, poses: np.ndarray, pts: np.ndarray, swept: np.ndarray, hit: np.ndarray
+) -> np.ndarray:
+    """The clearance model's log-likelihood ``(N,)`` of shaft points ``pts`` ``(W, S, F, 2)``
+    (:func:`shaft_points`) seen from ``poses``: each point read in the true geometry's signed
+    distance (bilinear between the four nearest cell centres, clamped at the edges); a swept
+    point is free with probability ``Phi(d / free_sigma)`` floored by ``free_floor``, summed and
+    times the free weight; each touching whisker's nearest approach along its shaft at contact,
+    ``min_F d``, scores ``log(contact_floor + exp(-min^2 / 2 contact_sigma^2))``."""
+
+    def log0(x: float) -> float:
+        return math.log(x) if x > 0 else -math.inf
+
+    spec = m.clearance_spec
+    return _clearance_kernel(
+        np.ascontiguousarray(poses, dtype=float), np.ascontiguousarray(pts, dtype=float),
+        np.ascontiguousarray(swept), np.ascontiguousarray(hit), m.clearance,
+        spec.origin[0], spec.origin[1], spec.resolution, s.free_sigma_m, s.free_floor,
+        s.contact_sigma_m, log0(s.contact_floor), m.free_weight,
+    )  # fmt: skip
 
 
 def observations(step: Step) -> tuple[np.ndarray, np.ndarray]:
@@ -549,17 +609,10 @@ class ParticleFilter:
         return w
 
     def _clearance_log_likelihood(self, step: Step) -> np.ndarray:
-        """``localisation_model=clearance``: :func:`clearance_terms` of every particle."""
-        s, m = self.settings, self.model
-        pts, swept = shaft_points(step, self.context, s.shaft_fractions)
-        c, sn = self._trig
-        hx, hy = pts[..., 0].ravel(), pts[..., 1].ravel()
-        wx = self.poses[:, 0, None] + c[:, None] * hx - sn[:, None] * hy
-        wy = self.poses[:, 1, None] + sn[:, None] * hx + c[:, None] * hy
-        d = bilinear(m.clearance_spec, m.clearance, wx, wy).reshape(self.n, *pts.shape[:3])
+        """``localisation_model=clearance``: :func:`clearance_log_likelihood` of every particle."""
+        pts, swept = shaft_points(step, self.context, self.settings.shaft_fractions)
         hit = np.asarray(step.extras["contact"], dtype=bool)
-        free_sum, contact_sum = clearance_terms(s, d, swept, hit)
-        return m.free_weight * free_sum + contact_sum
+        return clearance_log_likelihood(self.settings, self.model, self.poses, pts, swept, hit)
 
     def _output(self, w: np.ndarray | None) -> np.ndarray:
         """3. The output pose: the highest-posterior particle, or the weighted mean (circular
