@@ -4,8 +4,10 @@
     .venv/bin/python benchmarks/bench_pf.py --particles 100 # fewer
 
 On the default log (dataset ``shrewbot-arena``, 2857 whisks), full SLAM at lambda = 1, one core
-(``NUMBA_NUM_THREADS=1``). Each configuration runs in a fresh process, so its peak RSS is its own;
-an "empty" run (same imports, numba and the filter's module included, same log, dead reckoning
+(``NUMBA_NUM_THREADS=1``), and localisation at N_P = 100 with the paper's feathered map and
+with the shaft model (``localisation_model=clearance``). Each configuration runs in a fresh
+process, so its peak RSS is its own; an "empty" run (same imports, numba and the filter's
+module included, same log, dead reckoning
 instead of the filter) gives the baseline RSS that the imports and the log cost. Per whisk it records wall-clock and CPU time
 (``time.process_time``) of ``step()``; the first step (numba cache load) is left out of the
 medians but counted in the totals. Each N_P runs twice: with the defaults (a 4 m map) and with
@@ -130,6 +132,12 @@ def main(argv=None) -> int:
             "case": f"slam N_P={n_top}, tiles {tile}", "log": args.log, "method": "pf",
             "settings": {"n_particles": n_top, "tile_cells": tile},
         })  # fmt: skip
+    for model in ("feathered", "clearance"):
+        # localisation at the brief's N_P = 100: the paper's map, and the shaft model (option)
+        configs.append({
+            "case": f"localisation {model}", "log": args.log, "method": "pf",
+            "settings": {"n_particles": 100, "mode": "localisation", "localisation_model": model},
+        })  # fmt: skip
     rows = [run_child(c) for c in tqdm(configs, desc="bench_pf", unit="run")]
     baseline = rows[0]["peak_rss_mb"]
     print(f"log {args.log}: {rows[0]['n_steps']} whisks, one core; baseline RSS {baseline:.0f} MiB")
@@ -138,8 +146,9 @@ def main(argv=None) -> int:
     for r in rows[1:]:
         n = r["settings"]["n_particles"]
         r["rss_over_baseline_mb"] = r["peak_rss_mb"] - baseline
-        r["paper_ms"] = PAPER_MS.get(n)
-        r["target_ms"] = TARGET_MS.get(n)
+        slam = r["case"].startswith("slam")  # the paper's and the brief's figures are SLAM's
+        r["paper_ms"] = PAPER_MS.get(n) if slam else None
+        r["target_ms"] = TARGET_MS.get(n) if slam else None
         print(
             f"{r['case']:26s} {r['wall_ms_median']:8.3f} ({r['wall_ms_p95']:7.3f})  "
             f"{r['cpu_ms_median']:9.3f}  {r['total_s']:7.2f}  {r['peak_rss_mb']:6.0f} MiB "
