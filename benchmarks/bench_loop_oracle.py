@@ -23,6 +23,9 @@ replaced by the ground truth, and the smoothed Omega of each variant is reported
   truth) to the nearest such keyframe at least ``far_gap`` whisks older within 0.15 m (true
   positions), with the true relative pose and sigmas 2 cm, 2 cm, 0.03 rad: what a front end
   that closed only far loops at obstacles, accurately, would give;
+- ``obstacle_far_true_polygons``, ``obstacle_far_true_circles``: the same with only the
+  keyframes whose obstacle contacts lie nearer a polygon (the boxes, the triangle) or nearer a
+  circle (the cylinders, whose contacts cannot fix a turn about their centre);
 - ``measured_plus_obstacle_far_true``: the back-end's loops and those together.
 
 Also per log: the loops' error along ``j -> k`` and their measured-to-true distance ratio
@@ -51,6 +54,8 @@ VARIANTS = (
     "good_only",
     "far_dropped",
     "obstacle_far_true",
+    "obstacle_far_true_polygons",
+    "obstacle_far_true_circles",
     "measured_plus_obstacle_far_true",
 )
 OBSTACLE_SIGMAS = np.array([0.02, 0.02, 0.03])
@@ -97,18 +102,35 @@ def variants(loops, truth, far_gap: int, rng) -> dict[str, list]:
     }
 
 
-def obstacle_loops(steps, truth, arena, interval: int, window: int, far_gap: int) -> list:
-    """True far loops between keyframes that touched an obstacle (module doc)."""
+def obstacle_loops(
+    steps, truth, arena, interval: int, window: int, far_gap: int, kind: str = "any"
+) -> list:
+    """True far loops between keyframes that touched an obstacle (module doc); ``kind``
+    ``"polygons"`` or ``"circles"``: only contacts nearer an obstacle of that kind count."""
     from tslam import geometry
     from tslam.backends.pose_graph import Loop
-    from tslam.robot.arena import Arena
+    from tslam.robot.arena import Arena, Circle
 
     wall_only = Arena("wall", arena.wall)
+    sky = Circle(np.zeros(2), 1e3)  # a wall far away: the obstacles' own clearance
+
+    def of_kind(circles: bool) -> Arena:
+        keep = tuple(o for o in arena.obstacles if isinstance(o, Circle) == circles)
+        return Arena("kind", sky, keep)
+
+    kinds = {
+        "polygons": (of_kind(False), of_kind(True)),
+        "circles": (of_kind(True), of_kind(False)),
+    }
     touched = np.zeros(len(steps), bool)
     for i, st in enumerate(steps):
         if len(st.contacts):
             world = geometry.transform_points(truth[i], st.contacts)
-            touched[i] = bool(np.any(wall_only.clearance(world) > 0.05))
+            at_obstacle = wall_only.clearance(world) > 0.05
+            if kind != "any":
+                mine, other = kinds[kind]
+                at_obstacle &= np.abs(mine.clearance(world)) < np.abs(other.clearance(world))
+            touched[i] = bool(np.any(at_obstacle))
     kfs = [
         k
         for k in range(interval, len(steps), interval)
@@ -178,6 +200,10 @@ def one(seed: int) -> dict:
         steps, truth, src.context.arena, s.keyframe_interval, s.submap_steps, s.far_gap
     )
     lists["obstacle_far_true"] = obstacle
+    for kind in ("polygons", "circles"):
+        lists[f"obstacle_far_true_{kind}"] = obstacle_loops(
+            steps, truth, src.context.arena, s.keyframe_interval, s.submap_steps, s.far_gap, kind
+        )
     lists["measured_plus_obstacle_far_true"] = added + obstacle
     row = {"log_seed": seed, "loops_added": len(added), "omega": {}, "loops_used": {}}
     for name in VARIANTS:
@@ -212,7 +238,7 @@ def main(argv=None) -> dict:
     print("smoothed Omega per log (" + " ".join(str(r["log_seed"]) for r in rows) + ")")
     for name in VARIANTS:
         per_log = " ".join(f"{r['omega'][name]:.2f}" for r in rows)
-        print(f"  {name:17s} {per_log}   median {summary[name]['median']:.3f}"
+        print(f"  {name:26s} {per_log}   median {summary[name]['median']:.3f}"
               f"  max {summary[name]['max']:.2f}")  # fmt: skip
     for gap in ("12-39", "40-199", "200+"):
         ratios = [r["loop_errors"][gap].get("ratio_median") for r in rows]
