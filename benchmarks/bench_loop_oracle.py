@@ -109,27 +109,18 @@ def obstacle_loops(
     ``"polygons"`` or ``"circles"``: only contacts nearer an obstacle of that kind count."""
     from tslam import geometry
     from tslam.backends.pose_graph import Loop
-    from tslam.robot.arena import Arena, Circle
 
-    wall_only = Arena("wall", arena.wall)
-    sky = Circle(np.zeros(2), 1e3)  # a wall far away: the obstacles' own clearance
-
-    def of_kind(circles: bool) -> Arena:
-        keep = tuple(o for o in arena.obstacles if isinstance(o, Circle) == circles)
-        return Arena("kind", sky, keep)
-
-    kinds = {
-        "polygons": (of_kind(False), of_kind(True)),
-        "circles": (of_kind(True), of_kind(False)),
-    }
+    wall_only = arena.part("wall")
+    if kind != "any":
+        other = "circles" if kind == "polygons" else "polygons"
+        mine, theirs = arena.part(kind), arena.part(other)
     touched = np.zeros(len(steps), bool)
     for i, st in enumerate(steps):
         if len(st.contacts):
             world = geometry.transform_points(truth[i], st.contacts)
             at_obstacle = wall_only.clearance(world) > 0.05
             if kind != "any":
-                mine, other = kinds[kind]
-                at_obstacle &= np.abs(mine.clearance(world)) < np.abs(other.clearance(world))
+                at_obstacle &= np.abs(mine.clearance(world)) < np.abs(theirs.clearance(world))
             touched[i] = bool(np.any(at_obstacle))
     kfs = [
         k

@@ -48,14 +48,8 @@ SHAFT_1000 = {
 def touch_labels(steps, truth, arena) -> np.ndarray:
     """Per whisk, the index into ``LABELS`` of what most of its contacts lie nearest to."""
     from tslam import geometry
-    from tslam.robot.arena import Arena, Circle
 
-    sky = Circle(np.zeros(2), 1e3)  # a wall far away: the obstacles' own clearance
-    parts = [
-        Arena("wall", arena.wall),
-        Arena("polygons", sky, tuple(o for o in arena.obstacles if not isinstance(o, Circle))),
-        Arena("circles", sky, tuple(o for o in arena.obstacles if isinstance(o, Circle))),
-    ]
+    parts = [arena.part(which) for which in ("wall", "polygons", "circles")]
     out = np.zeros(len(steps), dtype=int)
     for i, st in enumerate(steps):
         if len(st.contacts):

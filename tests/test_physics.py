@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tslam import geometry
-from tslam.errors import FormatError
+from tslam.errors import FormatError, TslamError
 from tslam.robot import physics, simulator
 from tslam.robot.arena import (
     Arena,
@@ -227,6 +227,33 @@ def test_clearance_of_a_circle_wall_and_a_box():
     pts = np.array([[0.0, 0.0], [-0.5, 0.0], [0.5, 0.0], [0.5, 0.3], [-1.2, 0.0]])
     np.testing.assert_allclose(arena.clearance(pts), [0.4, 0.5, -0.1, 0.2, -0.2], atol=1e-12)
     assert arena.is_solid(pts).tolist() == [False, False, True, False, True]
+
+
+def test_an_arena_part_is_the_distance_to_that_part_alone():
+    arena = Arena.from_dict(
+        {
+            "name": "c",
+            "wall": {"type": "circle", "center": [0, 0], "radius": 1.0},
+            "obstacles": [
+                {"type": "box", "center": [0.5, 0.0], "size": [0.2, 0.2]},
+                {"type": "circle", "center": [-0.5, 0.0], "radius": 0.1},
+            ],
+        }
+    )
+    pts = np.array([[0.0, 0.0], [0.5, 0.3], [-0.5, 0.3]])
+    r = np.hypot(0.5, 0.3)
+    wall, polygons, circles = (
+        arena.part(w).clearance(pts) for w in ("wall", "polygons", "circles")
+    )
+    np.testing.assert_allclose(wall, [1.0, 1 - r, 1 - r], atol=1e-12)
+    np.testing.assert_allclose(polygons, [0.4, 0.2, np.hypot(0.9, 0.2)], atol=1e-12)
+    np.testing.assert_allclose(circles, [0.4, np.hypot(1.0, 0.3) - 0.1, 0.2], atol=1e-12)
+    # together they are the arena: its clearance is the least of the three
+    np.testing.assert_allclose(
+        arena.clearance(pts), np.minimum(wall, np.minimum(polygons, circles))
+    )
+    with pytest.raises(TslamError, match="arena part"):
+        arena.part("boxes")
 
 
 @pytest.mark.parametrize(

@@ -321,6 +321,17 @@ class Arena:
         grid = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
         return grid[~self.is_solid(grid)]
 
+    def part(self, which: str) -> Arena:
+        """One part of the arena on its own: ``"wall"`` (the wall, no obstacles), or
+        ``"circles"`` / ``"polygons"`` (only those obstacles, the wall moved 1 km away), so that
+        its :meth:`clearance` is the distance to that part alone."""
+        if which == "wall":
+            return Arena(f"{self.name}:wall", self.wall)
+        if which not in ("circles", "polygons"):
+            raise TslamError(f"arena part {which!r}: use wall, circles or polygons")
+        keep = tuple(o for o in self.obstacles if isinstance(o, Circle) == (which == "circles"))
+        return Arena(f"{self.name}:{which}", Circle(np.zeros(2), 1e3), keep)
+
     # ------------------------------------------------------------ file form
     def to_dict(self) -> dict:
         d = {
