@@ -352,6 +352,7 @@ def _clearance_kernel(
         for w in range(nw):
             for a in range(ns):
                 nearest = np.inf
+                contact = hit[w] and a == ns - 1
                 for f in range(nf):
                     hx, hy = pts[w, a, f, 0], pts[w, a, f, 1]
                     fx = (poses[i, 0] + c * hx - sn * hy - ox) / res - 0.5
@@ -371,8 +372,9 @@ def _clearance_kernel(
                         free_sum += math.log(free_floor + (1.0 - free_floor) * phi)
                     elif swept[w, a]:
                         free_sum += _log_ndtr(d / free_sigma)
-                    nearest = min(nearest, d)
-                if hit[w] and a == ns - 1:
+                    if contact:  # the touching shaft's nearest approach
+                        nearest = min(nearest, d)
+                if contact:
                     z = nearest / contact_sigma
                     contact_sum += _logaddexp(log_contact_floor, -0.5 * z * z)
         out[i] = free_weight * free_sum + contact_sum
