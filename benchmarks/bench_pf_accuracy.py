@@ -11,7 +11,9 @@ the paper's section III):
 
 - ``localisation``: the true map (feathered +-50 mm), lambda = 1, N_P = 100. Pass: no loss of
   track in any seed (the largest unaligned position error under 0.3 m) and median E < 40 mm
-  (paper: 37 mm against 1260 mm at the input).
+  (paper: 37 mm against 1260 mm at the input). Reported beside it, not part of the pass: the
+  seeds with omega_n > 1 at the last whisk, which the paper's Discussion counts as "possible
+  tracking failures" (a weaker test than never leaving 0.3 m).
 - ``slam``: full tSLAM, lambda = 1, N_P = 468. Pass: Omega < 1 and zeta(1800 s) < 1 in at least
   9 of 10 seeds.
 - ``mapping``: lambda = 0 (one particle: nothing random, one run): the final map's cells within
@@ -70,14 +72,15 @@ def localisation(seeds, extra=None, log=LOG) -> dict:
         rows.append({
             "seed": s, "E_m": res.metrics["E_m"], "E_in_m": res.metrics["E_in_m"],
             "omega": res.metrics["omega"], "zeta_1800s": res.metrics["zeta_1800s"],
-            "E_m_smoothed": res.metrics_smoothed["E_m"],
+            "omega_last": res.metrics["omega_last"], "E_m_smoothed": res.metrics_smoothed["E_m"],
             "max_unaligned_error_m": float(err.max()),
             "median_unaligned_error_m": float(np.median(err)),
             "ms_per_step_median": res.timing["ms_per_step_median"],
         })  # fmt: skip
         print(f"  localisation seed {s}: E {rows[-1]['E_m'] * 1e3:.1f} mm "
               f"(input {rows[-1]['E_in_m'] * 1e3:.0f} mm), max error "
-              f"{rows[-1]['max_unaligned_error_m'] * 1e3:.0f} mm", flush=True)  # fmt: skip
+              f"{rows[-1]['max_unaligned_error_m'] * 1e3:.0f} mm, omega at the last whisk "
+              f"{rows[-1]['omega_last']:.2f}", flush=True)  # fmt: skip
     e = np.array([r["E_m"] for r in rows])
     lost = [r["seed"] for r in rows if r["max_unaligned_error_m"] >= 0.3]
     return {
@@ -87,6 +90,9 @@ def localisation(seeds, extra=None, log=LOG) -> dict:
         "E_m_max": float(e.max()),
         "E_in_m": rows[0]["E_in_m"],
         "seeds_lost_track": lost,
+        # the paper's own reading (its Discussion): a possible tracking failure is omega_n > 1
+        # at the last whisk; reported beside the stricter test above, which is the criterion
+        "seeds_omega_last_above_1": [r["seed"] for r in rows if r["omega_last"] > 1],
         "pass": bool(not lost and np.median(e) < 0.040),
     }
 
@@ -180,7 +186,8 @@ def explore(args) -> int:
             e_s = np.median([row["E_m_smoothed"] for row in r["rows"]])
             print(f"{log} localisation {extra}: E median {r['E_m_median'] * 1e3:.1f} mm "
                   f"(smoothed {e_s * 1e3:.1f} mm), over 0.3 m in {len(r['seeds_lost_track'])}"
-                  f"/{len(r['rows'])}")  # fmt: skip
+                  f"/{len(r['rows'])}, omega_n > 1 at the last whisk in "
+                  f"{len(r['seeds_omega_last_above_1'])}")  # fmt: skip
         elif which == "slam":
             r = slam(args.seeds, args.particles, extra, log)
             print(f"{log} slam N_P={args.particles} {extra}: Omega median "
@@ -209,25 +216,28 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.ERROR)
     which = args.only or ["mapping", "localisation", "slam"]
     out = {"log": LOG, "seeds": args.seeds, "seeds_are": "filter seeds on the default log"}
-    start = time.perf_counter()
-    if "mapping" in which:
-        out["mapping"] = mapping()
-    if "localisation" in which:
-        print("localisation, default settings")
-        out["localisation"] = localisation(args.seeds)
-        print(f"localisation, selected settings {SELECTED['localisation']}")
-        out["localisation_selected"] = localisation(args.seeds, SELECTED["localisation"])
-    if "slam" in which:
-        print("slam, default settings (contacts score)")
-        out["slam"] = slam(args.seeds, args.particles)
-        print(f"slam, free points scored too {FREE_SCORED}")
-        out["slam_free_scored"] = slam(args.seeds, args.particles, FREE_SCORED)
-    out["seconds"] = time.perf_counter() - start
+    seconds = {}  # per condition: a partial run (--only) replaces only its own
+    for name in which:
+        start = time.perf_counter()
+        if name == "mapping":
+            out["mapping"] = mapping()
+        elif name == "localisation":
+            print("localisation, default settings")
+            out["localisation"] = localisation(args.seeds)
+            print(f"localisation, selected settings {SELECTED['localisation']}")
+            out["localisation_selected"] = localisation(args.seeds, SELECTED["localisation"])
+        else:
+            print("slam, default settings (contacts score)")
+            out["slam"] = slam(args.seeds, args.particles)
+            print(f"slam, free points scored too {FREE_SCORED}")
+            out["slam_free_scored"] = slam(args.seeds, args.particles, FREE_SCORED)
+        seconds[name] = time.perf_counter() - start
     for k in [k for k in out if isinstance(out[k], dict) and "pass" in out[k]]:
         extra = ""
         if "E_m_median" in out[k]:
             extra = (
-                f"median E {out[k]['E_m_median'] * 1e3:.0f} mm, lost {out[k]['seeds_lost_track']}"
+                f"median E {out[k]['E_m_median'] * 1e3:.0f} mm, lost {out[k]['seeds_lost_track']} "
+                f"(omega_n > 1 at the last whisk: {out[k]['seeds_omega_last_above_1']})"
             )
         if "n_both_below_1" in out[k]:
             extra = (f"Omega median {out[k]['omega_median']:.2f}, both < 1 in "
@@ -237,7 +247,9 @@ def main(argv=None) -> int:
     path = RESULTS / "bench_pf_accuracy.json"
     previous = json.loads(path.read_text()) if path.exists() else {}
     previous.pop("slam_selected", None)  # a condition of an earlier version of this script
+    old_seconds = previous.get("seconds")
     previous.update(out)  # a partial run (--only) keeps the other conditions' last results
+    previous["seconds"] = {**(old_seconds if isinstance(old_seconds, dict) else {}), **seconds}
     path.write_text(json.dumps(previous, indent=2) + "\n")
     print(f"wrote {path}")
     return 0
