@@ -5,7 +5,7 @@ import pytest
 
 from tslam import geometry, grid, sources
 from tslam.backends.base import RunContext, Step, make_backend
-from tslam.backends.particle_filter import ParticleFilter, contact_directions
+from tslam.backends.particle_filter import ParticleFilter, contact_directions, shaft_points
 from tslam.backends.pf_reference import ReferenceParticleFilter
 from tslam.errors import TslamError, UsageError
 from tslam.robot.simulator import simulate
@@ -73,6 +73,14 @@ def run_pair(log, lam, steps, **settings):
             "free_floor": 0.0,
             "shaft_fractions": (0.5, 1.0),
             "likelihood_gain": 0.1,
+        },
+        {
+            "n_particles": 5,
+            "mode": "localisation",
+            "localisation_model": "clearance",
+            "clearance_resolution_m": 0.01,
+            "pressed_deg": 0.0,
+            "likelihood_gain": 0.2,
         },
     ],
 )
@@ -366,6 +374,60 @@ def heading_profile(log, settings, offsets):
             )  # fmt: skip
         best.append(offsets[np.argmax(ll)])
     return np.abs(best)
+
+
+def test_a_pressed_whiskers_sweep_lies_in_the_surface_and_a_free_one_does_not(long_log):
+    """The premise of ``pressed_deg``: a touching whisker whose sweep barely turned touched from
+    its start, so the samples the model would otherwise score as swept free lie at or in the
+    surface at the true pose; those of the other touching whiskers lie in free space."""
+    src = sources.open_source(long_log, 1.0)
+    clearance = src.context.arena.clearance
+    inside = {True: [], False: []}
+    for n, st in enumerate(src.steps()):
+        pts, _, pressed = shaft_points(st, src.context, np.linspace(0.1, 1.0, 10), 3.0)
+        for w in np.flatnonzero(st.extras["contact"]):
+            head = pts[w, :-1].reshape(-1, 2)  # every sample before the contact
+            world = geometry.compose(
+                np.broadcast_to(src.ground_truth[n], (len(head), 3)),
+                np.c_[head, np.zeros(len(head))],
+            )[:, :2]
+            d = clearance(world).reshape(-1, 10).min(axis=1)  # per sample, along the shaft
+            inside[bool(pressed[w])].append(np.mean(d < 0.002))
+    assert len(inside[True]) > 100 and len(inside[False]) > 1000
+    assert np.mean(inside[True]) > 0.8  # at or in the surface: not swept free
+    assert np.mean(inside[False]) < 0.05
+
+
+def test_a_pressed_contact_scores_a_gap_and_not_a_penetration(long_log):
+    """With ``pressed_deg`` a pressed whisker's contact scores only a gap between its shaft and
+    the surface (and its samples nothing). At the true pose, where such a shaft is in the
+    surface, the setting never lowers the likelihood, leaves it unchanged at whisks without a
+    pressed whisker, and raises it where there is one."""
+    src = sources.open_source(long_log, 1.0)
+    on, off = (
+        ParticleFilter(
+            src.context, np.random.default_rng(0), mode="localisation", n_particles=1,
+            localisation_model="clearance", clearance_resolution_m=0.01, free_weight=1.0,
+            pressed_deg=deg,
+        )
+        for deg in (3.0, 0.0)
+    )  # fmt: skip
+    gained, checked = [], 0
+    for n, st in enumerate(src.steps()):
+        if n == 0 or not st.extras["contact"].any():
+            continue
+        _, _, pressed = shaft_points(st, src.context, (1.0,), 3.0)
+        for pf in (on, off):
+            pf.poses = src.ground_truth[n][None].copy()
+        a, b = on._clearance_log_likelihood(st)[0], off._clearance_log_likelihood(st)[0]
+        assert a >= b - 1e-9  # dropping terms that are log(<= 1) and clipping can only raise
+        if pressed.any():
+            gained.append(a - b)
+        else:
+            assert a == pytest.approx(b)  # no pressed whisker: the same model
+            checked += 1
+    assert checked > 50 and len(gained) > 50
+    assert np.median(gained) > 5.0  # nats: the truth was penalised by its pressed whiskers
 
 
 def test_the_clearance_model_finds_the_true_heading_where_the_feathered_map_does_not(long_log):

@@ -185,6 +185,14 @@ class Settings(pydantic.BaseModel):
     free_floor: float = pydantic.Field(
         0.1, ge=0, lt=1, description="clearance model: least likelihood of a swept point"
     )
+    pressed_deg: float = pydantic.Field(
+        3.0,
+        ge=0,
+        description="clearance model: a touching whisker whose sweep spans less than this "
+        "(degrees, first to last sweep tip seen from its base) was pressed against a surface "
+        "from the start: none of its samples is swept free and its contact only says the "
+        "shaft is at or inside the surface (0: off)",
+    )
 
     @pydantic.model_validator(mode="after")
     def _bounds(self):
@@ -288,11 +296,17 @@ def build_model(context: RunContext, s: Settings) -> Model:
     )
 
 
-def shaft_points(step: Step, context: RunContext, fractions) -> tuple[np.ndarray, np.ndarray]:
+def shaft_points(
+    step: Step, context: RunContext, fractions, pressed_deg: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The clearance model's points: ``(W, S, F, 2)`` head frame, each whisker's shaft at
     each of its ``S`` sweep samples (``step.extras["sweep_tips"]``) at ``fractions`` of the way
-    from its base to its tip, and ``(W, S)`` which samples were swept free (all but a touching
-    whisker's last, the contact)."""
+    from its base to its tip; ``(W, S)`` which samples were swept free; and ``(W,)`` which
+    touching whiskers were *pressed*: their sweep spans under ``pressed_deg`` degrees (first to
+    last tip, seen from the base), so they touched from the start of it (the simulator then
+    reports the contact at the start angle and every sample of the sweep lies at or in the
+    surface). Swept free: every sample but a touching whisker's last (the contact), and none
+    of a pressed whisker's."""
     tips = step.extras.get("sweep_tips")
     hit = step.extras.get("contact")
     if tips is None or hit is None:
@@ -305,9 +319,15 @@ def shaft_points(step: Step, context: RunContext, fractions) -> tuple[np.ndarray
     base = np.asarray(context.array.base, dtype=float)[:, :2]
     f = np.asarray(fractions, dtype=float)
     pts = base[:, None, None, :] + (tips[:, :, None, :] - base[:, None, None, :]) * f[:, None]
+    first, last = tips[:, 0] - base, tips[:, -1] - base
+    span = np.abs(
+        np.arctan2(first[:, 0] * last[:, 1] - first[:, 1] * last[:, 0], np.sum(first * last, 1))
+    )
+    pressed = hit & (span < np.radians(pressed_deg))
     swept = np.ones(tips.shape[:2], dtype=bool)
     swept[hit, -1] = False
-    return pts, swept
+    swept[pressed] = False
+    return pts, swept, pressed
 
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -339,7 +359,7 @@ def _logaddexp(a: float, b: float) -> float:
 
 @numba.njit(cache=True)
 def _clearance_kernel(
-    poses, pts, swept, hit, values, ox, oy, res, free_sigma, free_floor, contact_sigma,
+    poses, pts, swept, hit, pressed, values, ox, oy, res, free_sigma, free_floor, contact_sigma,
     log_contact_floor, free_weight,
 ):  # fmt: skip
     """:func:`clearance_log_likelihood` for every particle: ``(N,)``."""
@@ -374,22 +394,29 @@ def _clearance_kernel(
                         free_sum += _log_ndtr(d / free_sigma)
                     if contact:  # the touching shaft's nearest approach
                         nearest = min(nearest, d)
-                if contact:
-                    z = nearest / contact_sigma
+                if contact:  # a pressed shaft may be in the surface: only a gap counts
+                    z = (max(nearest, 0.0) if pressed[w] else nearest) / contact_sigma
                     contact_sum += _logaddexp(log_contact_floor, -0.5 * z * z)
         out[i] = free_weight * free_sum + contact_sum
     return out
 
 
 def clearance_log_likelihood(
-    s: Settings, m: Model, poses: np.ndarray, pts: np.ndarray, swept: np.ndarray, hit: np.ndarray
+    s: Settings,
+    m: Model,
+    poses: np.ndarray,
+    pts: np.ndarray,
+    swept: np.ndarray,
+    hit: np.ndarray,
+    pressed: np.ndarray,
 ) -> np.ndarray:
     """The clearance model's log-likelihood ``(N,)`` of shaft points ``pts`` ``(W, S, F, 2)``
     (:func:`shaft_points`) seen from ``poses``: each point read in the true geometry's signed
     distance (bilinear between the four nearest cell centres, clamped at the edges); a swept
     point is free with probability ``Phi(d / free_sigma)`` floored by ``free_floor``, summed and
     times the free weight; each touching whisker's nearest approach along its shaft at contact,
-    ``min_F d``, scores ``log(contact_floor + exp(-min^2 / 2 contact_sigma^2))``."""
+    ``min_F d``, scores ``log(contact_floor + exp(-min^2 / 2 contact_sigma^2))``, where for a
+    ``pressed`` whisker ``min`` is ``max(min_F d, 0)`` (in the surface is as good as on it)."""
 
     def log0(x: float) -> float:
         return math.log(x) if x > 0 else -math.inf
@@ -397,7 +424,8 @@ def clearance_log_likelihood(
     spec = m.clearance_spec
     return _clearance_kernel(
         np.ascontiguousarray(poses, dtype=float), np.ascontiguousarray(pts, dtype=float),
-        np.ascontiguousarray(swept), np.ascontiguousarray(hit), m.clearance,
+        np.ascontiguousarray(swept), np.ascontiguousarray(hit), np.ascontiguousarray(pressed),
+        m.clearance,
         spec.origin[0], spec.origin[1], spec.resolution, s.free_sigma_m, s.free_floor,
         s.contact_sigma_m, log0(s.contact_floor), m.free_weight,
     )  # fmt: skip
@@ -612,9 +640,10 @@ class ParticleFilter:
 
     def _clearance_log_likelihood(self, step: Step) -> np.ndarray:
         """``localisation_model=clearance``: :func:`clearance_log_likelihood` of every particle."""
-        pts, swept = shaft_points(step, self.context, self.settings.shaft_fractions)
+        s = self.settings
+        pts, swept, pressed = shaft_points(step, self.context, s.shaft_fractions, s.pressed_deg)
         hit = np.asarray(step.extras["contact"], dtype=bool)
-        return clearance_log_likelihood(self.settings, self.model, self.poses, pts, swept, hit)
+        return clearance_log_likelihood(s, self.model, self.poses, pts, swept, hit, pressed)
 
     def _output(self, w: np.ndarray | None) -> np.ndarray:
         """3. The output pose: the highest-posterior particle, or the weighted mean (circular

@@ -76,7 +76,8 @@ def clearance_log_likelihood(model: Model, s: Settings, pose, step: Step, array)
     bilinearly between the four nearest cell centres; a swept point scores
     ``log((1 - free_floor) Phi(d / free_sigma) + free_floor)`` (times the free weight), a touching
     whisker's contact ``log(contact_floor + exp(-m^2 / 2 contact_sigma^2))`` with ``m`` the
-    least distance along its shaft at contact."""
+    least distance along its shaft at contact; a pressed whisker (its sweep turned by less than
+    ``pressed_deg``) scores no swept points and ``m`` clipped at 0 from below."""
     from scipy.special import log_ndtr
 
     spec, values = model.clearance_spec, model.clearance
@@ -102,13 +103,20 @@ def clearance_log_likelihood(model: Model, s: Settings, pose, step: Step, array)
     free_total, contact_total = 0.0, 0.0
     for w in range(tips.shape[0]):
         bx, by = float(array.base[w, 0]), float(array.base[w, 1])
+        # pressed: touching, and the sweep turned the shaft by less than pressed_deg
+        turn = np.arctan2(tips[w, -1, 1] - by, tips[w, -1, 0] - bx) - np.arctan2(
+            tips[w, 0, 1] - by, tips[w, 0, 0] - bx
+        )
+        pressed = bool(hit[w]) and abs(np.angle(np.exp(1j * turn))) < np.radians(s.pressed_deg)
         for a in range(tips.shape[1]):
             ds = [
                 distance(bx + f * (tips[w, a, 0] - bx), by + f * (tips[w, a, 1] - by))
                 for f in s.shaft_fractions
             ]
+            if pressed and a < tips.shape[1] - 1:
+                continue  # not swept free: the shaft was at the surface all along
             if hit[w] and a == tips.shape[1] - 1:
-                m = min(ds)
+                m = max(min(ds), 0.0) if pressed else min(ds)
                 contact_total += float(
                     np.logaddexp(
                         log_or_minus_inf(s.contact_floor), -0.5 * (m / s.contact_sigma_m) ** 2
