@@ -1,12 +1,12 @@
 """Where localisation goes wrong: the error along the default log, by what the head touches.
 
-    .venv/bin/python benchmarks/plot_localisation_error.py            # ~1.5 min
+    .venv/bin/python benchmarks/plot_localisation_error.py            # ~2 min
     .venv/bin/python benchmarks/plot_localisation_error.py --seed 2
 
-Runs the ``pf`` back-end in localisation mode (lambda = 1) on the default log twice: with the
-selected settings at the brief's N_P = 100 (``bench_pf_accuracy.SELECTED``), and with the
-shaft model, the weighted-mean output and 1000 particles (docs/particle_filter.md, "Session
-6"). Each whisk is labelled by what its contacts touch (placed by ground truth; each contact goes
+Runs the ``pf`` back-end in localisation mode (lambda = 1) on the default log three times: with
+the selected settings at the brief's N_P = 100 (``bench_pf_accuracy.SELECTED``), and with the
+shaft model and the weighted-mean output at N_P = 100 and 1000 (docs/particle_filter.md,
+"Session 6" and "Session 7"). Each whisk is labelled by what its contacts touch (placed by ground truth; each contact goes
 to the nearest surface, and the whisk to the majority): the circular wall, a polygon (the boxes,
 the triangle), a cylinder, or nothing. The figure is the unaligned position error of both runs
 against the whisk, on bands coloured by that label, with the 0.3 m line of the brief's
@@ -31,8 +31,7 @@ OUT = ROOT / "benchmarks" / "results" / "plot_localisation_error.json"
 LOG = "shrewbot-arena"
 LABELS = ("nothing", "wall", "polygon", "cylinder")
 COLOURS = {"nothing": "#ffffff", "wall": "#e0e0e0", "polygon": "#b9d7ea", "cylinder": "#f4c7a1"}
-SHAFT_1000 = {
-    "n_particles": 1000,
+SHAFT = {
     "localisation_model": "clearance",
     "likelihood_gain": 0.3,
     "resample": "neff",
@@ -83,7 +82,8 @@ def main(argv=None) -> int:
     labels = touch_labels(list(src.steps()), truth, src.context.arena)
     runs = {
         "selected, N_P = 100": {"n_particles": 100, **SELECTED["localisation"]},
-        "shaft model, mean, N_P = 1000": SHAFT_1000,
+        "shaft model, mean, N_P = 100": {"n_particles": 100, **SHAFT},
+        "shaft model, mean, N_P = 1000": {"n_particles": 1000, **SHAFT},
     }
     result = {"log": LOG, "seed": a.seed, "labels": {}, "runs": {}}
     for lab_i, lab in enumerate(LABELS):
@@ -116,7 +116,9 @@ def main(argv=None) -> int:
     ends = np.r_[starts[1:], len(labels)]
     for s0, s1 in zip(starts, ends, strict=True):
         ax.axvspan(s0 - 0.5, s1 - 0.5, color=COLOURS[LABELS[labels[s0]]], lw=0)
-    for (name, err), colour in zip(errors.items(), ("tab:red", "tab:blue"), strict=True):
+    for (name, err), colour in zip(
+        errors.items(), ("tab:red", "tab:green", "tab:blue"), strict=True
+    ):
         ax.plot(n, err, color=colour, lw=0.8, label=name)
     ax.axhline(0.3, color="k", ls="--", lw=0.8, label="0.3 m (loss-of-track test)")
     for lab in LABELS[1:]:
