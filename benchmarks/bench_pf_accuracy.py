@@ -20,10 +20,11 @@ the paper's section III):
   20 mm of a true surface and within reach of the path are darker than p_prior on average and
   swept free interior cells lighter.
 
-Each of localisation and slam runs twice. Localisation: with the defaults (the paper's
-settings) and with the settings ``SELECTED`` below, chosen on two *other* simulated logs
-(``shrewbot-arena@7`` and ``@8``, 2857 whisks each; see docs/particle_filter.md), never on this
-log. SLAM: with the defaults (only the contacts score a particle) and with the free points
+Localisation runs three times, slam twice. Localisation: with the defaults (the paper's
+settings), with the settings ``SELECTED["localisation"]`` below (the paper's map, tempered), and
+with ``SELECTED["localisation_shaft"]`` (the shaft model), both chosen on two *other* simulated
+logs (``shrewbot-arena@7`` and ``@8``, 2857 whisks each; see docs/particle_filter.md), never on
+this log. SLAM: with the defaults (only the contacts score a particle) and with the free points
 scored too (``FREE_SCORED``, the other reading of the paper). Every run reports the
 online output (the highest-posterior particle at each whisk, the paper's) and the smoothed one
 (the final best particle's own path); the pass criteria are applied to the online output.
@@ -51,6 +52,20 @@ SELECTED = {
     # whisk's whole likelihood tempered to the power 0.2 (its ~60 points are not independent
     # observations) and resampling on low N_eff; the paper's map and all else unchanged.
     "localisation": {"likelihood_gain": 0.2, "resample": "neff"},
+    # The shaft model (``localisation_model=clearance``), chosen on the same tuning logs, 8 filter
+    # seeds each (docs/particle_filter.md, sessions 6 and 7): scored along the whiskers' shafts
+    # against the true geometry's signed distance, tempered to 0.3, the weighted-mean output.
+    "localisation_shaft": {
+        "localisation_model": "clearance",
+        "likelihood_gain": 0.3,
+        "resample": "neff",
+        "contact_sigma_m": 0.015,
+        "contact_floor": 0.05,
+        "free_weight": 0.05,
+        "free_sigma_m": 0.02,
+        "free_floor": 0.1,
+        "output": "mean",
+    },
 }
 #: The other reading of the paper for SLAM: the free points score a particle too (the default
 #: before; on the tuning logs it made full SLAM worse than its input on every run).
@@ -226,6 +241,8 @@ def main(argv=None) -> int:
             out["localisation"] = localisation(args.seeds)
             print(f"localisation, selected settings {SELECTED['localisation']}")
             out["localisation_selected"] = localisation(args.seeds, SELECTED["localisation"])
+            print(f"localisation, the shaft model {SELECTED['localisation_shaft']}")
+            out["localisation_shaft"] = localisation(args.seeds, SELECTED["localisation_shaft"])
         else:
             print("slam, default settings (contacts score)")
             out["slam"] = slam(args.seeds, args.particles)

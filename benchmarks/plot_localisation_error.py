@@ -5,7 +5,7 @@
 
 Runs the ``pf`` back-end in localisation mode (lambda = 1) on the default log three times: with
 the selected settings at the brief's N_P = 100 (``bench_pf_accuracy.SELECTED``), and with the
-shaft model and the weighted-mean output at N_P = 100 and 1000 (docs/particle_filter.md,
+shaft model and the weighted-mean output (``SELECTED["localisation_shaft"]``) at N_P = 100 and 1000 (docs/particle_filter.md,
 "Session 6" and "Session 7"). Each whisk is labelled by what its contacts touch (placed by ground truth; each contact goes
 to the nearest surface, and the whisk to the majority): the circular wall, a polygon (the boxes,
 the triangle), a cylinder, or nothing. The figure is the unaligned position error of both runs
@@ -31,17 +31,6 @@ OUT = ROOT / "benchmarks" / "results" / "plot_localisation_error.json"
 LOG = "shrewbot-arena"
 LABELS = ("nothing", "wall", "polygon", "cylinder")
 COLOURS = {"nothing": "#ffffff", "wall": "#e0e0e0", "polygon": "#b9d7ea", "cylinder": "#f4c7a1"}
-SHAFT = {
-    "localisation_model": "clearance",
-    "likelihood_gain": 0.3,
-    "resample": "neff",
-    "contact_sigma_m": 0.015,
-    "contact_floor": 0.05,
-    "free_weight": 0.05,
-    "free_sigma_m": 0.02,
-    "free_floor": 0.1,
-    "output": "mean",
-}
 
 
 def touch_labels(steps, truth, arena) -> np.ndarray:
@@ -82,8 +71,8 @@ def main(argv=None) -> int:
     labels = touch_labels(list(src.steps()), truth, src.context.arena)
     runs = {
         "selected, N_P = 100": {"n_particles": 100, **SELECTED["localisation"]},
-        "shaft model, mean, N_P = 100": {"n_particles": 100, **SHAFT},
-        "shaft model, mean, N_P = 1000": {"n_particles": 1000, **SHAFT},
+        "shaft model, mean, N_P = 100": {"n_particles": 100, **SELECTED["localisation_shaft"]},
+        "shaft model, mean, N_P = 1000": {"n_particles": 1000, **SELECTED["localisation_shaft"]},
     }
     result = {"log": LOG, "seed": a.seed, "labels": {}, "runs": {}}
     for lab_i, lab in enumerate(LABELS):
