@@ -260,14 +260,15 @@ def main(argv=None) -> int:
             extra = (f"Omega median {out[k]['omega_median']:.2f}, both < 1 in "
                      f"{out[k]['n_both_below_1']}/{len(out[k]['rows'])}")  # fmt: skip
         print(f"{k}: {'PASS' if out[k]['pass'] else 'FAIL'} {extra}")
-    RESULTS.mkdir(parents=True, exist_ok=True)
     path = RESULTS / "bench_pf_accuracy.json"
     previous = json.loads(path.read_text()) if path.exists() else {}
     previous.pop("slam_selected", None)  # a condition of an earlier version of this script
     old_seconds = previous.get("seconds")
     previous.update(out)  # a partial run (--only) keeps the other conditions' last results
     previous["seconds"] = {**(old_seconds if isinstance(old_seconds, dict) else {}), **seconds}
-    path.write_text(json.dumps(previous, indent=2) + "\n")
+    from tslam.report import write_json
+
+    write_json(path, previous)
     print(f"wrote {path}")
     return 0
 
