@@ -4,11 +4,12 @@
     .venv/bin/python benchmarks/plot_localisation_error.py --seed 2
 
 Runs the ``pf`` back-end in localisation mode (lambda = 1) on the default log three times: with
-the selected settings at the brief's N_P = 100 (``bench_pf_accuracy.SELECTED``), and with the
-shaft model and the weighted-mean output (``SELECTED["localisation_shaft"]``) at N_P = 100 and 1000 (docs/particle_filter.md,
-"Session 6" and "Session 7"). Each whisk is labelled by what its contacts touch (placed by ground truth; each contact goes
-to the nearest surface, and the whisk to the majority): the circular wall, a polygon (the boxes,
-the triangle), a cylinder, or nothing. The figure is the unaligned position error of both runs
+the selected settings at the brief's N_P = 100 (``bench_pf_accuracy.SELECTED["localisation"]``),
+and with the shaft model and the weighted-mean output (``SELECTED["localisation_shaft"]``) at
+N_P = 100 and 1000 (docs/particle_filter.md, "Session 6" and "Session 7"). Each whisk is
+labelled by what its contacts touch (placed by ground truth; each contact goes to the nearest
+surface, and the whisk to the majority): the circular wall, a polygon (the boxes, the
+triangle), a cylinder, or nothing. The figure is the unaligned position error of each run
 against the whisk, on bands coloured by that label, with the 0.3 m line of the brief's
 loss-of-track test; the JSON has the median error by label and the whisks over 0.3 m.
 Writes ``docs/img/pf_localisation_error.png`` and
