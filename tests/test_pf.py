@@ -82,6 +82,16 @@ def run_pair(log, lam, steps, **settings):
             "pressed_deg": 0.0,
             "likelihood_gain": 0.2,
         },
+        {
+            "n_particles": 5,
+            "mode": "localisation",
+            "localisation_model": "clearance",
+            "clearance_resolution_m": 0.01,
+            "proposal_samples": 3,
+            "likelihood_gain": 0.5,
+            "resample": "neff",
+            "output": "mean",
+        },
     ],
 )
 def test_fast_filter_agrees_with_reference(short_log, settings):
@@ -469,3 +479,54 @@ def test_the_kernels_log_ndtr_matches_scipys():
     x = np.r_[np.linspace(-60, 12, 4001), -20.0, -19.999999, 0.0, 37.0]
     ours = np.array([_log_ndtr(v) for v in x])
     np.testing.assert_allclose(ours, log_ndtr(x), rtol=1e-12, atol=1e-300)
+
+
+def one_step_posterior(src, steps, n, k, seed, start):
+    """A filter of ``n`` particles all at ``start`` (before ``steps[1]``), moved and weighed
+    once: its weighted mean pose and N_eff."""
+    pf = ParticleFilter(
+        src.context, np.random.default_rng(seed), mode="localisation", n_particles=n,
+        localisation_model="clearance", likelihood_gain=1.0, proposal_samples=k,
+        smoothed_output=False, resample="neff", neff_threshold=1e-9,
+    )  # fmt: skip
+    pf.poses[:] = start
+    pf._started = True
+    pf.step(steps[1])
+    w = pf.last_weights
+    return np.r_[w @ pf.poses[:, :2], w @ pf.poses[:, 2]], 1.0 / np.sum(w * w)
+
+
+def test_the_sampled_proposal_weighs_to_the_same_posterior_with_fewer_wasted_particles(long_log):
+    """Importance sampling's invariant: moving by K samples kept in proportion to the
+    likelihood and weighing by their mean targets the same posterior as the plain motion
+    update (same weighted mean, to Monte Carlo error), with a larger effective sample size.
+    Kept without the weights (a bug this catches), the estimate would be biased."""
+    src = sources.open_source(long_log, 1.0)
+    all_steps = list(src.steps())
+    truth = long_log.pose_gt
+    # the whisk with the most contacts: a posterior much narrower than the motion noise
+    n_hit = [int(np.sum(st.extras["contact"])) for st in all_steps]
+    i = int(np.argmax(n_hit[1:])) + 1
+    steps = [all_steps[i - 1], all_steps[i]]
+    start = truth[i - 1]
+    means, neffs = {}, {}
+    for k, n in ((1, 40000), (4, 10000)):
+        est = [one_step_posterior(src, steps, n, k, seed, start) for seed in range(4)]
+        means[k] = np.array([e[0] for e in est])
+        neffs[k] = np.mean([e[1] / n for e in est])
+    spread = np.std(means[1], axis=0, ddof=1) + np.std(means[4], axis=0, ddof=1)
+    diff = np.abs(means[1].mean(axis=0) - means[4].mean(axis=0))
+    assert np.all(diff < 4 * spread + 1e-5), (diff, spread)
+    # the proposal is worth it only if the likelihood is sharp against the motion noise
+    assert neffs[1] < 0.05
+    assert neffs[4] > 2 * neffs[1]
+    # and the posterior is not the prior: the plain update's mean moved off the prediction
+    predicted = geometry.compose(start, np.asarray(steps[1].odometry, float))
+    assert np.hypot(*(means[1].mean(axis=0)[:2] - predicted[:2])) > 3 * np.max(spread[:2])
+
+
+def test_proposal_samples_needs_the_shaft_model(short_log):
+    src = sources.open_source(short_log, 1.0)
+    with pytest.raises(Exception, match="proposal_samples"):
+        ParticleFilter(src.context, np.random.default_rng(0), mode="localisation",
+                       proposal_samples=4)  # fmt: skip

@@ -7,7 +7,10 @@ whisk (per :class:`~tslam.backends.base.Step`), in this order:
    ``pose_i = pose_i (+) (odometry + motion_noise_scale * odometry_sigma * z_i)``,
    ``z = rng.standard_normal((N, 3))``, channels x forward, y left, theta (the paper's
    ``dPsi_IN`` with noise statistic ``lambda sigma``). The first step has no motion: every
-   particle starts at ``context.initial_pose`` (the paper's ``Psi_1^PF = Psi_1^GT``).
+   particle starts at ``context.initial_pose`` (the paper's ``Psi_1^PF = Psi_1^GT``). With
+   ``proposal_samples = K > 1`` (shaft model only) each particle draws K such motions and
+   keeps one in proportion to its likelihood (:func:`sampled_proposal`; its weight then grows
+   by the candidates' mean likelihood instead of step 2's).
 2. **Weight.** The likelihood of the whisk's observations in the particle's map *before* this
    whisk is fused (the standard order): each estimated contact contributes
    ``max(p, likelihood_floor)`` of its cell, each swept free tip point ``max(1 - p, floor)``
@@ -145,6 +148,13 @@ class Settings(pydantic.BaseModel):
         description="motion from the step's odometry, or from its scan-matched increment "
         "(tslam.scan_odometry, laser logs)",
     )
+    proposal_samples: int = pydantic.Field(
+        1,
+        ge=1,
+        le=64,
+        description="clearance model: K motion samples per particle, one kept in proportion "
+        "to its tempered likelihood, the weight times their mean (1: the plain motion update)",
+    )
     extent_m: float = pydantic.Field(4.0, gt=0, description="map side, m")
     resolution_m: float = pydantic.Field(0.0125, gt=0, description="cell side, m")
     map_centre: Literal["auto", "arena", "initial-pose"] | tuple[float, float] = "auto"
@@ -202,6 +212,8 @@ class Settings(pydantic.BaseModel):
             raise ValueError("localisation_model applies to mode=localisation only")
         if not self.shaft_fractions or not all(0 < f <= 1 for f in self.shaft_fractions):
             raise ValueError("shaft_fractions: one or more numbers in (0, 1]")
+        if self.proposal_samples > 1 and self.localisation_model != "clearance":
+            raise ValueError("proposal_samples > 1 needs localisation_model=clearance")
         return self
 
 
@@ -519,6 +531,34 @@ def motion(poses: np.ndarray, step: Step, rng: np.random.Generator, scale: float
     return geometry.compose(poses, np.asarray(step.odometry, dtype=float) + sigma * z)
 
 
+def sampled_proposal(
+    poses: np.ndarray, step: Step, rng: np.random.Generator, scale: float, k: int, score
+) -> tuple[np.ndarray, np.ndarray]:
+    """Step 1 with ``proposal_samples = k > 1`` (the optimal proposal approximated by
+    sampling): every particle draws ``k`` motions, ``z = rng.standard_normal((N, k, 3))``, as
+    :func:`motion` does; ``score`` gives the tempered log-likelihood of each of the ``N k``
+    candidates; one candidate per particle is kept with probability proportional to its
+    likelihood (inverse CDF at ``u = rng.random(N)``: the first ``j`` whose cumulative share
+    reaches ``u``), and the particle's log-weight grows by the log of the *mean* likelihood of
+    its ``k`` candidates. Returns ``(poses (N, 3), log-weight increments (N,))``."""
+    n = len(poses)
+    z = rng.standard_normal((n, k, 3))
+    u = rng.random(n)
+    sigma = scale * np.asarray(step.odometry_sigma, dtype=float)
+    inc = (np.asarray(step.odometry, dtype=float) + sigma * z).reshape(n * k, 3)
+    cand = geometry.compose(np.repeat(poses, k, axis=0), inc)
+    ll = np.asarray(score(cand), dtype=float).reshape(n, k)
+    top = np.max(ll, axis=1, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    p = np.exp(ll - top)
+    total = np.sum(p, axis=1)
+    share = np.cumsum(p, axis=1) / np.where(total > 0, total, 1.0)[:, None]
+    j = np.minimum(np.sum(share < u[:, None], axis=1), k - 1)
+    with np.errstate(divide="ignore"):
+        gain = np.log(total / k) + top[:, 0]
+    return cand.reshape(n, k, 3)[np.arange(n), j], gain
+
+
 def weighted_mean_pose(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``sum w_i (x_i, y_i)`` and ``atan2(sum w_i sin theta_i, sum w_i cos theta_i)``."""
     xy = w @ poses[:, :2]
@@ -568,6 +608,8 @@ class ParticleFilter:
         self.log_w = np.full(self.n, -np.log(self.n))
         self.grids = grid.SharedGrids(m.spec, self.n, m.fill, m.l_min, m.l_max, m.base)
         self._scan_odometry = None
+        # proposal_samples > 1: the step's log-weight increments, set while moving
+        self._proposal_gain: np.ndarray | None = None
         if s.proposal == "scan-match":
             from tslam import scan_odometry
 
@@ -610,7 +652,13 @@ class ParticleFilter:
     def _move(self, step: Step) -> None:
         """1. Motion (none at the first step: every particle starts at the initial pose)."""
         s = self.settings
-        if self._started and s.mode != "mapping":
+        self._proposal_gain = None
+        if self._started and s.mode != "mapping" and s.proposal_samples > 1:
+            self.poses, self._proposal_gain = sampled_proposal(
+                self.poses, step, self.rng, s.motion_noise_scale, s.proposal_samples,
+                lambda cand: s.likelihood_gain * self._clearance_log_likelihood(step, cand),
+            )  # fmt: skip
+        elif self._started and s.mode != "mapping":
             self.poses = motion(self.poses, step, self.rng, s.motion_noise_scale)
         elif self._started:
             self.poses = geometry.compose(self.poses, np.asarray(step.odometry, dtype=float))
@@ -624,26 +672,31 @@ class ParticleFilter:
             return None
         if not m.score_free:  # every free point would add log(1) = 0
             free = free[:0]
-        if m.clearance is not None:
-            loglik = self._clearance_log_likelihood(step)
+        if self._proposal_gain is not None:  # proposal_samples > 1: weighed while moving
+            gain = self._proposal_gain
+        elif m.clearance is not None:
+            gain = s.likelihood_gain * self._clearance_log_likelihood(step, self.poses)
         else:
             loglik = self.grids.log_likelihood(
                 self.poses, contacts, free, m.log_p, m.log_1mp, self._trig, free_group_size(step),
                 s.p_miss,
             )  # fmt: skip
-        self.log_w = normalised_log_weights(self.log_w + s.likelihood_gain * loglik)
+            gain = s.likelihood_gain * loglik
+        self.log_w = normalised_log_weights(self.log_w + gain)
         w = np.exp(self.log_w)
         self.best = int(np.argmax(w))
         self.last_weights = w
         self._neff.append(float(1.0 / np.sum(w * w)))
         return w
 
-    def _clearance_log_likelihood(self, step: Step) -> np.ndarray:
-        """``localisation_model=clearance``: :func:`clearance_log_likelihood` of every particle."""
+    def _clearance_log_likelihood(self, step: Step, poses: np.ndarray | None = None) -> np.ndarray:
+        """``localisation_model=clearance``: :func:`clearance_log_likelihood` at ``poses``
+        (default: the particles')."""
         s = self.settings
+        poses = self.poses if poses is None else poses
         pts, swept, pressed = shaft_points(step, self.context, s.shaft_fractions, s.pressed_deg)
         hit = np.asarray(step.extras["contact"], dtype=bool)
-        return clearance_log_likelihood(s, self.model, self.poses, pts, swept, hit, pressed)
+        return clearance_log_likelihood(s, self.model, poses, pts, swept, hit, pressed)
 
     def _output(self, w: np.ndarray | None) -> np.ndarray:
         """3. The output pose: the highest-posterior particle, or the weighted mean (circular

@@ -10,6 +10,8 @@ Usable as a back-end by its path: ``tslam.backends.pf_reference:ReferenceParticl
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from tslam import geometry, grid, resampling
@@ -204,7 +206,10 @@ class ReferenceParticleFilter:
             contacts = contacts_from_deflection(
                 step, self.context, contacts, np.radians(s.overshoot_deg)
             )
-        if self._started and s.mode != "mapping":
+        gain = None  # proposal_samples > 1: each particle's log-weight increment
+        if self._started and s.mode != "mapping" and s.proposal_samples > 1:
+            gain = self._sampled_proposal(step)
+        elif self._started and s.mode != "mapping":
             self.poses = motion(self.poses, step, self.rng, s.motion_noise_scale)
         elif self._started:
             self.poses = geometry.compose(self.poses, np.asarray(step.odometry, dtype=float))
@@ -214,7 +219,9 @@ class ReferenceParticleFilter:
 
         self.last_indexes = None
         if self.n > 1:
-            if m.clearance is not None:
+            if gain is not None:  # proposal_samples > 1: weighed while moving
+                loglik = None
+            elif m.clearance is not None:
                 loglik = np.array(
                     [
                         clearance_log_likelihood(m, s, self.poses[i], step, self.context.array)
@@ -238,7 +245,9 @@ class ReferenceParticleFilter:
                         for i in range(self.n)
                     ]
                 )
-            log_w = normalised_log_weights(self.log_w + s.likelihood_gain * loglik)
+            if loglik is not None:
+                gain = s.likelihood_gain * loglik
+            log_w = normalised_log_weights(self.log_w + gain)
             w = np.exp(log_w)
             self.last_weights = w
             self.best = int(np.argmax(w))
@@ -268,6 +277,35 @@ class ReferenceParticleFilter:
                     directions, s.fuse_order == "contacts-first",
                 )  # fmt: skip
         return pose
+
+    def _sampled_proposal(self, step: Step) -> np.ndarray:
+        """``proposal_samples = K``, one particle and one candidate at a time: K motions per
+        particle (the same draws as the fast filter), one kept by the inverse CDF of their
+        likelihoods at ``u``; returns the log of each particle's mean tempered likelihood."""
+        s, m, k = self.settings, self.model, self.settings.proposal_samples
+        z = self.rng.standard_normal((self.n, k, 3))
+        u = self.rng.random(self.n)
+        sigma = s.motion_noise_scale * np.asarray(step.odometry_sigma, dtype=float)
+        odometry = np.asarray(step.odometry, dtype=float)
+        gain = np.empty(self.n)
+        for i in range(self.n):
+            cand = [geometry.compose(self.poses[i], odometry + sigma * z[i, j]) for j in range(k)]
+            ll = [
+                s.likelihood_gain * clearance_log_likelihood(m, s, c, step, self.context.array)
+                for c in cand
+            ]
+            top = max(ll) if math.isfinite(max(ll)) else 0.0
+            lik = [math.exp(x - top) for x in ll]
+            total = sum(lik)
+            chosen, running = k - 1, 0.0
+            for j in range(k):
+                running += lik[j]
+                if running / (total if total > 0 else 1.0) >= u[i]:
+                    chosen = j
+                    break
+            self.poses[i] = cand[chosen]
+            gain[i] = (math.log(total / k) if total > 0 else -math.inf) + top
+        return gain
 
     def smoothed(self) -> np.ndarray | None:
         """The final highest-posterior particle's path, kept whole per particle."""
