@@ -20,11 +20,12 @@ the paper's section III):
   20 mm of a true surface and within reach of the path are darker than p_prior on average and
   swept free interior cells lighter.
 
-Localisation runs three times, slam twice. Localisation: with the defaults (the paper's
-settings), with the settings ``SELECTED["localisation"]`` below (the paper's map, tempered), and
+Localisation runs four times, slam twice. Localisation: with the defaults (the paper's
+settings), with the settings ``SELECTED["localisation"]`` below (the paper's map, tempered),
 with ``SELECTED["localisation_shaft"]`` (the shaft model), both chosen on two *other* simulated
 logs (``shrewbot-arena@7`` and ``@8``, 2857 whisks each; see docs/particle_filter.md), never on
-this log. SLAM: with the defaults (only the contacts score a particle) and with the free points
+this log, and with ``SELECTED["localisation_shaft_k5"]`` (the same with 5 proposal samples per
+particle, compared on the tuning logs @7-@10). SLAM: with the defaults (only the contacts score a particle) and with the free points
 scored too (``FREE_SCORED``, the other reading of the paper). Every run reports the
 online output (the highest-posterior particle at each whisk, the paper's) and the smoothed one
 (the final best particle's own path); the pass criteria are applied to the online output.
@@ -67,6 +68,11 @@ SELECTED = {
         "output": "mean",
     },
 }
+#: The shaft model with the sampled optimal proposal (``proposal_samples`` 5: 500 likelihoods
+#: per whisk for 100 particles). On the tuning logs @7-@10, 8 filter seeds each, against
+#: ``localisation_shaft``: E median lower on all four and as many runs over 0.3 m (13
+#: of 32), and a filter whose spread covers the truth (docs/particle_filter.md, session 8).
+SELECTED["localisation_shaft_k5"] = {**SELECTED["localisation_shaft"], "proposal_samples": 5}
 #: The other reading of the paper for SLAM: the free points score a particle too (the default
 #: before; on the tuning logs it made full SLAM worse than its input on every run).
 FREE_SCORED = {"free_weight": 1.0}
@@ -91,17 +97,23 @@ def localisation(seeds, extra=None, log=LOG) -> dict:
             "max_unaligned_error_m": float(err.max()),
             "median_unaligned_error_m": float(np.median(err)),
             "ms_per_step_median": res.timing["ms_per_step_median"],
+            # the filter's own uncertainty against its error (tslam.metrics.consistency)
+            "nees_median": res.metrics["nees_median"],
+            "nees_outside_999": res.metrics["nees_outside_999"],
         })  # fmt: skip
         print(f"  localisation seed {s}: E {rows[-1]['E_m'] * 1e3:.1f} mm "
               f"(input {rows[-1]['E_in_m'] * 1e3:.0f} mm), max error "
               f"{rows[-1]['max_unaligned_error_m'] * 1e3:.0f} mm, omega at the last whisk "
-              f"{rows[-1]['omega_last']:.2f}", flush=True)  # fmt: skip
+              f"{rows[-1]['omega_last']:.2f}, NEES median {rows[-1]['nees_median']:.1f}, "
+              f"beyond its 99.9 % region at {rows[-1]['nees_outside_999'] * 100:.1f} % of the "
+              "whisks", flush=True)  # fmt: skip
     e = np.array([r["E_m"] for r in rows])
     lost = [r["seed"] for r in rows if r["max_unaligned_error_m"] >= 0.3]
     return {
         "settings": extra or {},
         "rows": rows,
         "E_m_median": float(np.median(e)),
+        "nees_outside_999_median": float(np.median([r["nees_outside_999"] for r in rows])),
         "E_m_max": float(e.max()),
         "E_in_m": rows[0]["E_in_m"],
         "seeds_lost_track": lost,
@@ -243,6 +255,11 @@ def main(argv=None) -> int:
             out["localisation_selected"] = localisation(args.seeds, SELECTED["localisation"])
             print(f"localisation, the shaft model {SELECTED['localisation_shaft']}")
             out["localisation_shaft"] = localisation(args.seeds, SELECTED["localisation_shaft"])
+            print(f"localisation, the shaft model, 5 proposal samples "
+                  f"{SELECTED['localisation_shaft_k5']}")  # fmt: skip
+            out["localisation_shaft_k5"] = localisation(
+                args.seeds, SELECTED["localisation_shaft_k5"]
+            )
         else:
             print("slam, default settings (contacts score)")
             out["slam"] = slam(args.seeds, args.particles)

@@ -368,3 +368,39 @@ def test_error_series_for_figures():
     np.testing.assert_allclose(s["est_aligned"][:, :2], gt[:, :2], atol=1e-9)
     np.testing.assert_allclose(s["omega_n"], s["e_m"] / s["e_in_m"])
     np.testing.assert_array_equal(s["index"], np.arange(n))
+
+
+# ---------------------------------------------------------------- consistency (NEES)
+
+
+def test_consistency_of_a_gaussian_estimator_and_of_an_overconfident_one():
+    rng = np.random.default_rng(3)
+    n = 20000
+    gt = _trajectory(n, seed=1)
+    a = rng.normal(size=(n, 3, 3)) * [0.05, 0.05, 0.1]
+    cov = a @ a.transpose(0, 2, 1) + np.diag([1e-4, 1e-4, 1e-3])
+    err = np.einsum("nij,nj->ni", np.linalg.cholesky(cov), rng.normal(size=(n, 3)))
+    est = gt - err
+    est[:, 2] = wrap_angle(est[:, 2])
+    ok = metrics.consistency(est, cov, gt)
+    assert ok["nees_steps"] == n
+    assert abs(ok["nees_mean"] - 3.0) < 4 * math.sqrt(6 / n)  # chi-square(3): mean 3, var 6
+    assert abs(ok["nees_median"] - 2.3660) < 0.05  # chi-square(3) median
+    assert ok["nees_outside_999"] < 0.003
+    over = metrics.consistency(est, 0.1 * cov, gt)  # claims 10x less variance than it has
+    assert abs(over["nees_mean"] - 30.0) < 40 * math.sqrt(6 / n)
+    assert over["nees_outside_999"] > 0.2
+
+
+def test_consistency_wraps_the_heading_and_skips_undefined_covariances():
+    gt = np.array([[0.0, 0.0, math.pi - 0.01], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    est = np.array([[0.0, 0.0, -math.pi + 0.01], [1.0, 0.0, 0.0], [2.0, 0.1, 0.0]])
+    cov = np.stack([np.diag([1.0, 1.0, 1e-4]), np.zeros((3, 3)), np.diag([0.01, 0.01, 1.0])])
+    out = metrics.consistency(est, cov, gt)
+    assert out["nees_steps"] == 2  # the zero covariance is left out
+    # step 0: heading error -0.02 rad (wrapped), variance 1e-4 -> 4; step 2: 0.1^2 / 0.01 = 1
+    assert out["nees_mean"] == pytest.approx(2.5)
+    with pytest.raises(TslamError, match="cov has shape"):
+        metrics.consistency(est, cov[:2], gt)
+    empty = metrics.consistency(est, np.zeros((3, 3, 3)), gt)
+    assert empty["nees_steps"] == 0 and math.isnan(empty["nees_mean"])

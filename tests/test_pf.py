@@ -530,3 +530,39 @@ def test_proposal_samples_needs_the_shaft_model(short_log):
     with pytest.raises(Exception, match="proposal_samples"):
         ParticleFilter(src.context, np.random.default_rng(0), mode="localisation",
                        proposal_samples=4)  # fmt: skip
+
+
+def test_the_filters_covariance_is_its_clouds_spread_about_the_output(long_log):
+    """Where every particle scores the same (full SLAM's first motion: each map is still the
+    prior, and only contacts score), the cloud is the motion noise itself: its covariance is
+    the odometry's sigmas turned into the world frame. And in general it is the weighted
+    second moment about the output pose (heading wrapped)."""
+    src = sources.open_source(long_log, 1.0)
+    steps = list(src.steps())
+    pf = ParticleFilter(src.context, np.random.default_rng(2), n_particles=20000, output="mean",
+                        resample="neff", neff_threshold=1e-9, smoothed_output=False)  # fmt: skip
+    pf.step(steps[0])
+    assert np.allclose(pf.covariance(), 0.0)  # every particle at the initial pose
+    pose = pf.step(steps[1])
+    assert np.allclose(pf.last_weights, 1.0 / pf.n)
+    sigma = np.asarray(steps[1].odometry_sigma, float)
+    start = np.asarray(src.context.initial_pose, float)
+    c, s = np.cos(start[2]), np.sin(start[2])  # x, y noise: in the frame it moves from
+    r = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    expected = r @ np.diag(sigma**2) @ r.T
+    # standardised by the expected sigmas, each entry's sampling error is about 1/sqrt(N)
+    # (sqrt(2/N) on the diagonal): allow 5 of those
+    scale = np.sqrt(np.diag(expected))
+    z = (pf.covariance() - expected) / np.outer(scale, scale)
+    assert np.all(np.abs(z) < 5 * np.sqrt(2.0 / pf.n)), z
+    # a weighted cloud: the second moment about the output, by hand
+    loc = ParticleFilter(src.context, np.random.default_rng(4), mode="localisation",
+                         n_particles=50, output="mean", resample="neff", neff_threshold=1e-9,
+                         smoothed_output=False)  # fmt: skip
+    for st in steps[:30]:
+        pose = loc.step(st)
+    d = loc.poses - pose
+    d[:, 2] = geometry.wrap_angle(d[:, 2])
+    by_hand = sum(w * np.outer(x, x) for w, x in zip(loc.last_weights, d, strict=True))
+    np.testing.assert_allclose(loc.covariance(), by_hand, rtol=1e-10, atol=1e-15)
+    assert not np.allclose(loc.last_weights, 1.0 / loc.n)

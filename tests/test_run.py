@@ -6,7 +6,7 @@ import numpy as np
 import pydantic
 import pytest
 
-from tslam import __version__
+from tslam import __version__, metrics
 from tslam.backends.base import GridMap
 from tslam.geometry import compose
 from tslam.robot.simulator import simulate_to_file
@@ -38,6 +38,9 @@ class Smoothing:
     def diagnostics(self):
         return {"n_steps_seen": len(self.poses), "note": "ok"}
 
+    def covariance(self):
+        return np.diag([1.0, 2.0, 3.0]) * self.jitter**2 * len(self.poses)
+
 
 METHOD = f"{__name__}:Smoothing"
 
@@ -60,6 +63,16 @@ def test_a_result_holds_what_the_run_was_and_did(short_log):
     assert {"ms_per_step_median", "ms_per_step_p95", "total_s", "smoothing_s"} <= set(res.timing)
     assert res.versions["tslam"] == __version__ and res.versions["numpy"] == np.__version__
     assert res.step_times_ms.shape == (80,) and res.peak_rss_mb > 0
+    # covariance(): recorded after every step, scored against the truth
+    k = np.arange(1, 81)[:, None, None]
+    np.testing.assert_allclose(res.covariances, np.diag([1.0, 2.0, 3.0]) * 0.02**2 * k)
+    nees = metrics.consistency(res.poses, res.covariances, res.ground_truth)
+    assert {key: res.metrics[key] for key in nees} == nees
+
+
+def test_a_back_end_without_covariance_has_no_consistency_figures(short_log):
+    res = run(short_log, "dead-reckoning", max_steps=20)
+    assert res.covariances is None and "nees_mean" not in res.metrics
 
 
 def test_same_seed_same_numbers_and_another_seed_others(short_log):
@@ -74,7 +87,8 @@ def test_same_seed_same_numbers_and_another_seed_others(short_log):
 
 def _same(a: RunResult, b: RunResult):
     assert json.dumps(a.summary(), sort_keys=True) == json.dumps(b.summary(), sort_keys=True)
-    for name in ("t", "poses", "poses_smoothed", "ground_truth", "odometry", "step_times_ms"):
+    names = ("t", "poses", "poses_smoothed", "ground_truth", "odometry", "step_times_ms")
+    for name in (*names, "covariances"):
         x, y = getattr(a, name), getattr(b, name)
         assert (x is None) == (y is None), name
         if x is not None:

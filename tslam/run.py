@@ -7,7 +7,9 @@ records the versions of tslam and its main dependencies. A result is saved as on
 
 - ``result.json``: method, seed, log, noise level, settings, metrics, metrics_smoothed, timing,
   peak_rss_mb, versions, diagnostics, the odometry model;
-- ``trajectories.npz``: the exact arrays (t, poses, poses_smoothed, ground_truth, odometry);
+- ``trajectories.npz``: the exact arrays (t, poses, poses_smoothed, ground_truth, odometry,
+  and ``covariances`` (N, 3, 3) of the online poses where the back-end has a ``covariance()``:
+  then the online metrics also hold :func:`tslam.metrics.consistency`'s NEES figures);
 - ``poses.tum``, ``poses_smoothed.tum``, ``ground_truth.tum``, ``odometry.tum``: the same in TUM
   format for other tools (``odometry.tum`` is the dead reckoning of the back-ends' input);
 - ``map.npz``: the final map, where the back-end has one.
@@ -73,6 +75,7 @@ class RunResult:
     diagnostics: dict = field(default_factory=dict)
     odometry_model: dict | None = None
     step_times_ms: np.ndarray | None = None
+    covariances: np.ndarray | None = None  # (N, 3, 3) of the online poses, if the back-end says
 
     def summary(self) -> dict:
         """The JSON part of the result (everything but the arrays)."""
@@ -98,7 +101,7 @@ class RunResult:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         arrays = {"t": self.t, "poses": self.poses}
-        for name in ("poses_smoothed", "ground_truth", "odometry", "step_times_ms"):
+        for name in ("poses_smoothed", "ground_truth", "odometry", "step_times_ms", "covariances"):
             if getattr(self, name) is not None:
                 arrays[name] = getattr(self, name)
         np.savez_compressed(folder / "trajectories.npz", **arrays)
@@ -138,6 +141,7 @@ class RunResult:
             ground_truth=arrays.get("ground_truth"),
             odometry=arrays.get("odometry"),
             step_times_ms=arrays.get("step_times_ms"),
+            covariances=arrays.get("covariances"),
             map=grid,
         )
 
@@ -207,11 +211,15 @@ def run(
         steps = tqdm(steps, total=src.n_steps, desc=f"{method}", unit="step", leave=False)
     clock = time.perf_counter
     start = clock()
+    uncertainty = getattr(backend, "covariance", None)
+    covs = np.full((src.n_steps, 3, 3), np.nan) if uncertainty is not None else None
     for step in steps:
         t0 = clock()
         pose = backend.step(step)
         step_ms[step.index] = (clock() - t0) * 1e3
         poses[step.index] = pose
+        if covs is not None:
+            covs[step.index] = uncertainty()
     finish = getattr(backend, "smoothed", None)
     t0 = clock()
     smoothed = finish() if finish is not None else None
@@ -239,6 +247,9 @@ def run(
         "smoothing_s": smoothing_s,
         "total_s": total_s,
     }
+    online = score(poses)
+    if covs is not None and src.ground_truth is not None:
+        online.update(metrics.consistency(poses, covs, src.ground_truth))
     return RunResult(
         method=method,
         log=src.name,
@@ -247,7 +258,7 @@ def run(
         settings=effective,
         t=src.t,
         poses=poses,
-        metrics=score(poses),
+        metrics=online,
         timing=timing,
         peak_rss_mb=peak_rss_mb(),
         versions=versions(),
@@ -259,4 +270,5 @@ def run(
         diagnostics=diagnostics,
         odometry_model=None if src.odometry_model is None else src.odometry_model.to_dict(),
         step_times_ms=step_ms,
+        covariances=covs,
     )

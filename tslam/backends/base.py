@@ -10,6 +10,7 @@ A back-end is any class with this shape (no base class to inherit)::
         def smoothed(self) -> numpy.ndarray | None: ...       # optional: (N, 3) after all steps
         def map(self) -> GridMap | None: ...                  # optional: the final map
         def diagnostics(self) -> dict: ...                    # optional: JSON-able extras
+        def covariance(self) -> numpy.ndarray: ...            # optional: (3, 3) of the online pose
 
 The pipeline (:mod:`tslam.run`) builds it with :func:`make_backend`, which validates the
 settings against ``Settings`` (unknown names and bad values are errors) and passes them as plain

@@ -566,6 +566,15 @@ def weighted_mean_pose(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
     return np.array([xy[0], xy[1], theta])
 
 
+def spread_about(poses: np.ndarray, w: np.ndarray | None, pose: np.ndarray) -> np.ndarray:
+    """``sum w_i d_i d_i^T`` ``(3, 3)``, ``d_i`` particle ``i`` minus ``pose`` (heading
+    wrapped); equal weights when ``w`` is None."""
+    w = np.full(len(poses), 1.0 / len(poses)) if w is None else w
+    d = poses - pose
+    d[:, 2] = geometry.wrap_angle(d[:, 2])
+    return (w[:, None] * d).T @ d
+
+
 def normalised_log_weights(log_w: np.ndarray) -> np.ndarray:
     """``log w - log sum exp(log w)``."""
     top = np.max(log_w)
@@ -615,6 +624,7 @@ class ParticleFilter:
 
             self._scan_odometry = scan_odometry.for_context(context)
         self.best = 0
+        self._covariance = np.zeros((3, 3))
         self.last_weights: np.ndarray | None = None  # normalised weights of the last step
         self.last_indexes: np.ndarray | None = None  # resampling indexes of the last step
         self._trig = (np.cos(self.poses[:, 2]), np.sin(self.poses[:, 2]))
@@ -640,6 +650,7 @@ class ParticleFilter:
         self._move(step)
         w = self._weigh(step, contacts, free)
         pose = self._output(w)
+        self._covariance = spread_about(self.poses, w, pose)
         before = self.poses.astype(np.float32) if self.settings.smoothed_output else None
         groups = self._resample(w)
         if before is not None:
@@ -740,6 +751,12 @@ class ParticleFilter:
         )  # fmt: skip
         self._parents.append(len(groups))
         self._peak_storage = max(self._peak_storage, self.grids.storage_bytes())
+
+    def covariance(self) -> np.ndarray:
+        """The online output's uncertainty after the last step ``(3, 3)``: the weighted
+        second moment of the cloud about the output pose (x, y, heading wrapped), i.e. the
+        filter's own mean squared error of its output (zero for one particle)."""
+        return self._covariance.copy()
 
     def smoothed(self) -> np.ndarray | None:
         """The path ``(N, 3)`` of the highest-posterior particle after the last step: its pose
