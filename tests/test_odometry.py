@@ -58,3 +58,42 @@ def test_fit_rejects_degenerate_input():
         odometry.fit_odometry_model(np.zeros((10, 3)), np.ones((10, 3)))
     with pytest.raises(TslamError):
         odometry.fit_odometry_model(np.ones((10, 3)), np.ones((9, 3)))
+
+
+def test_propagated_covariance_matches_monte_carlo():
+    """First order against 200,000 draws, with small noise so that first order is exact to
+    about a percent: the heading's uncertainty swings the increment's translation."""
+    rng = np.random.default_rng(0)
+    pose = np.array([0.3, -0.2, 0.7])
+    cov = np.array([[4e-6, 1e-6, 2e-6], [1e-6, 9e-6, -1e-6], [2e-6, -1e-6, 1e-4]])
+    inc = np.array([0.05, 0.02, 0.3])
+    sigma = np.array([0.002, 0.003, 0.01])
+    n = 200_000
+    start = pose + rng.multivariate_normal(np.zeros(3), cov, n)
+    end = geometry.compose(start, inc + sigma * rng.standard_normal((n, 3)))
+    mean = geometry.compose(pose, inc)
+    d = end - mean
+    d[:, 2] = geometry.wrap_angle(d[:, 2])
+    got = odometry.propagate_covariance(pose, inc, cov, sigma)
+    empirical = d.T @ d / n
+    scale = np.sqrt(np.diag(got))
+    assert np.all(np.abs((empirical - got) / np.outer(scale, scale)) < 0.02)
+    # a pure turn in place adds only the heading noise, whatever the translation noise
+    still = odometry.propagate_covariance(pose, [0.0, 0.0, 0.5], np.zeros((3, 3)), [0, 0, 0.1])
+    np.testing.assert_allclose(still, np.diag([0.0, 0.0, 0.01]), atol=1e-15)
+
+
+def test_dead_reckonings_covariance_covers_its_error_on_a_simulated_log():
+    """The odometry model's sigmas are fitted on the log, so dead reckoning's propagated
+    covariance should be consistent: NEES near 3 (chi-square, 3 dof). One realisation is
+    strongly correlated in time, hence the loose bounds; forgetting the heading's lever
+    (the usual mistake) gives NEES in the hundreds on this log."""
+    from tslam.robot.simulator import simulate
+    from tslam.run import run
+
+    res = run(simulate(n_whisks=300, seed=4), "dead-reckoning", noise_level=1.0)
+    assert res.covariances.shape == (300, 3, 3)
+    np.testing.assert_array_equal(res.covariances[0], np.zeros((3, 3)))
+    assert res.metrics["nees_steps"] == 299  # the first step's zero covariance is left out
+    assert 1.0 < res.metrics["nees_mean"] < 8.0
+    assert res.metrics["nees_outside_999"] < 0.05

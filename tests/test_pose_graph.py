@@ -89,6 +89,20 @@ def test_without_loop_closures_the_graph_is_dead_reckoning():
     np.testing.assert_allclose(smooth, dead, atol=1e-6)
 
 
+def test_without_loops_the_online_covariance_is_dead_reckonings():
+    """On a chain iSAM2's marginal at each keyframe is dead reckoning's first-order
+    covariance; the graph carries it between keyframes the same way."""
+    from tslam.robot.simulator import simulate
+
+    log = simulate(n_whisks=120, seed=4)
+    graph = run.run(log, "graph", {"max_candidates": 0})
+    dead = run.run(log, "dead-reckoning")
+    top = np.abs(dead.covariances).max(axis=(1, 2))[1:]
+    gap = np.abs(graph.covariances - dead.covariances).max(axis=(1, 2))[1:]
+    assert np.all(gap < 1e-2 * top)
+    assert np.all(np.diff(dead.covariances[:, 2, 2]) > 0)  # the heading's only grows
+
+
 @pytest.fixture(scope="module")
 def short_log():
     from tslam.robot.simulator import simulate

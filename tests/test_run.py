@@ -70,8 +70,18 @@ def test_a_result_holds_what_the_run_was_and_did(short_log):
     assert {key: res.metrics[key] for key in nees} == nees
 
 
+class Still:
+    """The least back-end: stays where it starts (no covariance())."""
+
+    def __init__(self, context, rng):
+        self.pose = np.array(context.initial_pose, float)
+
+    def step(self, step):
+        return self.pose
+
+
 def test_a_back_end_without_covariance_has_no_consistency_figures(short_log):
-    res = run(short_log, "dead-reckoning", max_steps=20)
+    res = run(short_log, f"{__name__}:Still", max_steps=20)
     assert res.covariances is None and "nees_mean" not in res.metrics
 
 

@@ -85,3 +85,20 @@ def mix_input(odom_corrected, dpsi_gt, noise_level: float) -> np.ndarray:
 def dead_reckoning(initial_pose, increments_) -> np.ndarray:
     """Poses ``(N, 3)`` from an initial pose and increments with a zero first row."""
     return geometry.integrate(initial_pose, increments_)
+
+
+def propagate_covariance(pose, increment, cov, sigma) -> np.ndarray:
+    """First-order covariance ``(3, 3)`` of ``pose (+) (increment + noise)`` in the world frame
+    (x, y, theta), from ``cov`` of ``pose`` and independent noise of standard deviations
+    ``sigma`` ``(3,)`` on the increment's channels (its own frame, as the odometry model has
+    them): ``F cov F^T + G diag(sigma^2) G^T`` with ``F`` the Jacobian in the pose (the
+    heading swings the increment's translation) and ``G`` the increment's rotation."""
+    pose = np.asarray(pose, dtype=float)
+    increment = np.asarray(increment, dtype=float)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    dx = c * increment[0] - s * increment[1]
+    dy = s * increment[0] + c * increment[1]
+    f = np.array([[1.0, 0.0, -dy], [0.0, 1.0, dx], [0.0, 0.0, 1.0]])
+    g = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    out = f @ np.asarray(cov, dtype=float) @ f.T + (g * np.asarray(sigma, float) ** 2) @ g.T
+    return 0.5 * (out + out.T)

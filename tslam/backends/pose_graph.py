@@ -56,6 +56,7 @@ from tslam import geometry
 from tslam import scan_matching as sm
 from tslam.backends.base import GridMap, RunContext, Step
 from tslam.backends.graph_optimizer import IncrementalOptimizer, PoseGraphOptimizer
+from tslam.odometry import propagate_covariance
 
 log = logging.getLogger(__name__)
 
@@ -237,6 +238,7 @@ class PoseGraph:
         self._contacts: list[np.ndarray] = []
         self._free: list[np.ndarray] = []
         self._online = np.asarray(context.initial_pose, dtype=float).copy()
+        self._online_cov = np.zeros((3, 3))  # world frame (covariance())
         self._keyframes: list[Keyframe] = []
         self._kf_steps: list[int] = []
         self._kf_points: list[int] = []
@@ -259,8 +261,9 @@ class PoseGraph:
             self.opt.add_variable(0, self._online)
             self.opt.add_prior(0, self._online)
         else:
-            self._online = geometry.compose(self._online, odometry)
             sigma = np.maximum(np.asarray(step.odometry_sigma, float), self.s.min_odometry_sigma)
+            self._online_cov = propagate_covariance(self._online, odometry, self._online_cov, sigma)
+            self._online = geometry.compose(self._online, odometry)
             self.opt.add_variable(n, self._online)
             self.opt.add_factor(n - 1, n, odometry, sigmas=sigma)
             self._sigmas.append(sigma)
@@ -291,6 +294,7 @@ class PoseGraph:
         self.opt.update()
         self._online = self.opt.estimate(n)
         cov = self.opt.marginal_covariance(n)
+        self._online_cov = _to_world(self._online, cov)
         self._timers.isam_s += time.perf_counter() - t0
         contacts, free = self._submap(n, n - self.s.submap_steps + 1, n + 1, use_estimate=False)
         kf = Keyframe(n, contacts, free, cov)
@@ -570,6 +574,12 @@ class PoseGraph:
                 loop.status, loop.reason = "rejected", "inconsistent"
 
     # ------------------------------------------------------------------ outputs
+    def covariance(self) -> np.ndarray:
+        """The online pose's covariance (world frame): iSAM2's marginal at the last keyframe
+        (read before that keyframe's loops were added, so an upper bound where loops were),
+        carried to this step by the odometry factors' sigmas to first order."""
+        return self._online_cov.copy()
+
     def smoothed(self) -> np.ndarray:
         """Batch re-optimisation of the whole graph after the last step, ``(N, 3)``."""
         if self._smoothed is not None:
@@ -804,6 +814,14 @@ def _to_k_frame(cov, theta) -> np.ndarray:
     t = np.eye(3)
     t[:2, :2] = geometry.rotation_matrix(theta).T
     out = t @ np.asarray(cov, float) @ t.T
+    return 0.5 * (out + out.T)
+
+
+def _to_world(pose, cov_body) -> np.ndarray:
+    """gtsam's ``Pose2`` marginal (right perturbation, the pose's own frame) in world axes."""
+    t = np.eye(3)
+    t[:2, :2] = geometry.rotation_matrix(pose[2])
+    out = t @ np.asarray(cov_body, float) @ t.T
     return 0.5 * (out + out.T)
 
 
