@@ -14,7 +14,8 @@ times. Non-default logs are cached beside the datasets (``$TSLAM_CACHE``).
 
 Per log, at lambda = 1 with the back-end's default settings: Omega and E of the smoothed
 estimate (batch after all whisks) and of the online one (iSAM2, what was known at each whisk),
-zeta (30 min), loops added/rejected, wall-clock per whisk (median, p95; ``tslam.run``'s
+zeta (30 min), the online estimate's NEES (its covariance against its error), loops
+added/rejected, wall-clock per whisk (median, p95; ``tslam.run``'s
 timing), total wall-clock and CPU time (``time.process_time``) of the run. Targets: smoothed
 Omega median <= 0.3 and never > 1; median <= 5 ms per whisk; whole log <= 20 s on one core.
 Timing on a shared machine is inflated by contention; the load average is recorded. The
@@ -63,6 +64,9 @@ def one(seed: int, settings: dict, max_steps: int | None) -> tuple[dict, object]
         "E_in_m": r.metrics["E_in_m"],
         "zeta_smoothed": r.metrics_smoothed.get("zeta_1800s"),
         "zeta_online": r.metrics.get("zeta_1800s"),
+        # the online estimate's stated uncertainty against its error (tslam.metrics.consistency)
+        "nees_online_median": r.metrics.get("nees_median"),
+        "nees_online_outside_999": r.metrics.get("nees_outside_999"),
         "loops_added": d["loops_added"],
         "loops_rejected": d["loops_rejected"],
         "rejected_by": d["rejected_by"],
@@ -97,6 +101,8 @@ def summarise(rows: list[dict]) -> dict:
     for name in (
         "omega_smoothed",
         "omega_online",
+        "nees_online_median",
+        "nees_online_outside_999",
         "E_smoothed_m",
         "E_online_m",
         "ms_per_step_median",

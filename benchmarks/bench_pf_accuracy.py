@@ -137,10 +137,13 @@ def slam(seeds, n_particles, extra=None, log=LOG) -> dict:
             "omega_smoothed": sm["omega"], "zeta_1800s_smoothed": sm["zeta_1800s"],
             "ms_per_step_median": res.timing["ms_per_step_median"],
             "total_s": res.timing["total_s"],
+            # unaligned (the filter starts at the true pose): its spread against its error
+            "nees_median": m["nees_median"], "nees_outside_999": m["nees_outside_999"],
         })  # fmt: skip
         print(f"  slam seed {s}: Omega {m['omega']:.3f} zeta {m['zeta_1800s']:.3f} "
               f"E {m['E_m']:.3f} m (input {m['E_in_m']:.3f} m); smoothed Omega "
-              f"{sm['omega']:.3f} zeta {sm['zeta_1800s']:.3f}", flush=True)  # fmt: skip
+              f"{sm['omega']:.3f} zeta {sm['zeta_1800s']:.3f}; NEES median {m['nees_median']:.1f}, "
+              f"beyond the 99.9 % region {m['nees_outside_999'] * 100:.1f} %", flush=True)  # fmt: skip
     om = np.array([r["omega"] for r in rows])
     ze = np.array([r["zeta_1800s"] for r in rows])
     both = int(np.sum((om < 1) & (ze < 1)))
