@@ -12,7 +12,10 @@ surface, and the whisk to the majority): the circular wall, a polygon (the boxes
 triangle), a cylinder, or nothing. The figure is the unaligned position error of each run
 against the whisk, on bands coloured by that label, with the 0.3 m line of the brief's
 loss-of-track test; the JSON has the median error by label and the whisks over 0.3 m.
-Writes ``docs/img/pf_localisation_error.png`` and
+A second figure, ``docs/img/pf_consistency.png``, shows for the two shaft-model runs the error
+beside the filter's own 3-sigma bound (the largest axis of its position covariance,
+``tslam.metrics.consistency``'s input), and where the truth lies outside its 99.9 % region.
+Writes ``docs/img/pf_localisation_error.png``, ``docs/img/pf_consistency.png`` and
 ``benchmarks/results/plot_localisation_error.json``.
 """
 
@@ -28,6 +31,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 FIGURE = ROOT / "docs" / "img" / "pf_localisation_error.png"
+FIGURE_NEES = ROOT / "docs" / "img" / "pf_consistency.png"
 OUT = ROOT / "benchmarks" / "results" / "plot_localisation_error.json"
 LOG = "shrewbot-arena"
 LABELS = ("nothing", "wall", "polygon", "cylinder")
@@ -63,7 +67,7 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from bench_pf_accuracy import SELECTED
 
-    from tslam import sources
+    from tslam import metrics, sources
     from tslam.report import write_json
     from tslam.run import run
 
@@ -78,11 +82,13 @@ def main(argv=None) -> int:
     result = {"log": LOG, "seed": a.seed, "labels": {}, "runs": {}}
     for lab_i, lab in enumerate(LABELS):
         result["labels"][lab] = int(np.sum(labels == lab_i))
-    errors = {}
+    errors, covs, nees_out = {}, {}, {}
     for name, settings in runs.items():
         res = run(LOG, "pf", {"mode": "localisation", **settings}, 1.0, seed=a.seed)
         err = np.hypot(*(res.poses[:, :2] - truth[:, :2]).T)
         errors[name] = err
+        covs[name] = res.covariances
+        nees_out[name] = metrics.nees(res.poses, res.covariances, truth) > metrics.NEES_999
         over = np.flatnonzero(err > 0.3)
         result["runs"][name] = {
             "settings": settings,
@@ -92,6 +98,8 @@ def main(argv=None) -> int:
             },
             "whisks_over_0.3_m": over.tolist(),
             "ms_per_step_median": res.timing["ms_per_step_median"],
+            "nees_median": res.metrics["nees_median"],
+            "nees_outside_999": res.metrics["nees_outside_999"],
         }
         by = ", ".join(
             f"{lab} {v * 1e3:.0f}"
@@ -124,8 +132,28 @@ def main(argv=None) -> int:
     fig.tight_layout()
     FIGURE.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(FIGURE, dpi=110)
+    shaft = [name for name in runs if name.startswith("shaft")]
+    fig, axes = plt.subplots(len(shaft), 1, figsize=(11, 2.6 * len(shaft)), sharex=True)
+    for ax, name in zip(np.atleast_1d(axes), shaft, strict=True):
+        bound = 3.0 * np.sqrt(np.linalg.eigvalsh(covs[name][:, :2, :2])[:, 1])
+        ax.fill_between(n, 0, bound, color="tab:green", alpha=0.25, lw=0,
+                        label="filter's own 3-sigma (largest position axis)")  # fmt: skip
+        ax.plot(n, errors[name], color="k", lw=0.8, label="position error")
+        out = nees_out[name]
+        ax.plot(n[out], np.full(out.sum(), -0.02), "|", color="tab:red", ms=5,
+                label="truth outside its 99.9 % region (NEES, x, y, heading)")  # fmt: skip
+        r = result["runs"][name]
+        ax.set_title(f"{name}: E {r['E_m'] * 1e3:.1f} mm; truth outside its 99.9 % region at "
+                     f"{r['nees_outside_999'] * 100:.1f} % of the whisks", fontsize=9)  # fmt: skip
+        ax.set_ylim(-0.04, max(0.4, float(np.percentile(bound, 99)) * 1.1))
+        ax.set_ylabel("m")
+        ax.legend(loc="upper left", fontsize=7, ncol=3, framealpha=0.9)
+    np.atleast_1d(axes)[-1].set_xlabel("whisk")
+    np.atleast_1d(axes)[-1].set_xlim(0, len(labels))
+    fig.tight_layout()
+    fig.savefig(FIGURE_NEES, dpi=110)
     write_json(OUT, result)
-    print(f"wrote {FIGURE} and {OUT}")
+    print(f"wrote {FIGURE}, {FIGURE_NEES} and {OUT}")
     return 0
 
 

@@ -361,18 +361,11 @@ def error_series(
 NEES_999 = 16.2662361962381
 
 
-def consistency(est, cov, gt) -> dict:
-    """How well an estimator's stated uncertainty covers its error (NEES; Bar-Shalom, Li and
-    Kirubarajan, "Estimation with Applications to Tracking and Navigation", 5.4.2).
-
-    ``est (N, 3)`` estimated poses, ``cov (N, 3, 3)`` the estimator's covariance of each
-    (x, y, theta), ``gt (N, 3)`` the truth, in one frame (no alignment: for localisation and
-    for runs that start at the true pose). Per step ``d^T C^-1 d``, ``d`` the truth minus the
-    estimate with the heading wrapped; for a consistent Gaussian estimator it is chi-square
-    with 3 degrees of freedom (mean 3). Steps whose covariance is not positive definite are
-    left out. Keys: ``nees_median``, ``nees_mean``, ``nees_outside_999`` (the fraction of steps
-    beyond chi-square(3) at 0.999, :data:`NEES_999`; 0.001 if consistent), ``nees_steps``.
-    """
+def nees(est, cov, gt) -> np.ndarray:
+    """Per step ``d^T C^-1 d`` ``(N,)``: ``d`` the truth ``gt (N, 3)`` minus the estimate
+    ``est (N, 3)`` with the heading wrapped, ``C`` the estimator's covariance ``cov (N, 3, 3)``
+    of (x, y, theta), all in one frame (no alignment); NaN where ``C`` is not positive definite
+    or an input is not finite."""
     est, gt = _poses(est, "est"), _poses(gt, "gt")
     cov = np.asarray(cov, dtype=float)
     if cov.shape != (len(est), 3, 3):
@@ -381,15 +374,30 @@ def consistency(est, cov, gt) -> dict:
     d = np.c_[gt[:, :2] - est[:, :2], wrap_angle(gt[:, 2] - est[:, 2])]
     ok = np.all(np.isfinite(cov), axis=(1, 2)) & np.all(np.isfinite(d), axis=1)
     ok[ok] = np.all(np.linalg.eigvalsh(cov[ok]) > 0, axis=1)
-    if not np.any(ok):
+    out = np.full(len(est), np.nan)
+    out[ok] = np.einsum("ni,ni->n", d[ok], np.linalg.solve(cov[ok], d[ok][..., None])[..., 0])
+    return out
+
+
+def consistency(est, cov, gt) -> dict:
+    """How well an estimator's stated uncertainty covers its error (NEES, :func:`nees`;
+    Bar-Shalom, Li and Kirubarajan, "Estimation with Applications to Tracking and Navigation",
+    5.4.2). For a consistent Gaussian estimator the NEES is chi-square with 3 degrees of
+    freedom (mean 3). For localisation and for runs that start at the true pose. Steps whose
+    covariance is not positive definite are left out. Keys: ``nees_median``, ``nees_mean``,
+    ``nees_outside_999`` (the fraction of steps beyond chi-square(3) at 0.999,
+    :data:`NEES_999`; 0.001 if consistent), ``nees_steps``.
+    """
+    values = nees(est, cov, gt)
+    values = values[np.isfinite(values)]
+    if not len(values):
         return {"nees_median": math.nan, "nees_mean": math.nan, "nees_outside_999": math.nan,
                 "nees_steps": 0}  # fmt: skip
-    nees = np.einsum("ni,ni->n", d[ok], np.linalg.solve(cov[ok], d[ok][..., None])[..., 0])
     return {
-        "nees_median": float(np.median(nees)),
-        "nees_mean": float(np.mean(nees)),
-        "nees_outside_999": float(np.mean(nees > NEES_999)),
-        "nees_steps": int(np.sum(ok)),
+        "nees_median": float(np.median(values)),
+        "nees_mean": float(np.mean(values)),
+        "nees_outside_999": float(np.mean(values > NEES_999)),
+        "nees_steps": int(len(values)),
     }
 
 
