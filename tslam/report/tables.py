@@ -30,6 +30,8 @@ _ROWS = [
     ("E_m", "E (median abs. error) [m]", "{:.4f}"),
     ("E_in_m", "E_in (input's) [m]", "{:.4f}"),
     ("omega_last", "omega at the last step", "{:.3f}"),
+    ("nees_median", "NEES median (3 if consistent)", "{:.2f}"),
+    ("nees_outside_999", "truth outside its own 99.9 % region", "{:.3f}"),
     ("relations_n", "relations used", "{:d}"),
     ("relations_trans_abs_mean_m", "relations: trans. abs. mean [m]", "{:.4f}"),
     ("relations_trans_abs_std_m", "relations: trans. abs. std [m]", "{:.4f}"),
@@ -80,6 +82,8 @@ SWEEP_METRICS = (
     "E_m",
     "E_in_m",
     "omega_last",
+    "nees_median",
+    "nees_outside_999",
     "relations_trans_abs_mean_m",
     "relations_rot_abs_mean_rad",
 )
