@@ -369,7 +369,7 @@ def nees(est, cov, gt) -> np.ndarray:
     est, gt = _poses(est, "est"), _poses(gt, "gt")
     cov = np.asarray(cov, dtype=float)
     if cov.shape != (len(est), 3, 3):
-        raise TslamError(f"consistency: cov has shape {cov.shape}, want ({len(est)}, 3, 3)")
+        raise TslamError(f"nees: cov has shape {cov.shape}, want ({len(est)}, 3, 3)")
     _same_length(est=est, gt=gt)
     d = np.c_[gt[:, :2] - est[:, :2], wrap_angle(gt[:, 2] - est[:, 2])]
     ok = np.all(np.isfinite(cov), axis=(1, 2)) & np.all(np.isfinite(d), axis=1)

@@ -94,11 +94,9 @@ def propagate_covariance(pose, increment, cov, sigma) -> np.ndarray:
     them): ``F cov F^T + G diag(sigma^2) G^T`` with ``F`` the Jacobian in the pose (the
     heading swings the increment's translation) and ``G`` the increment's rotation."""
     pose = np.asarray(pose, dtype=float)
-    increment = np.asarray(increment, dtype=float)
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    dx = c * increment[0] - s * increment[1]
-    dy = s * increment[0] + c * increment[1]
+    g = np.eye(3)
+    g[:2, :2] = geometry.rotation_matrix(pose[2])
+    dx, dy = g[:2, :2] @ np.asarray(increment, dtype=float)[:2]
     f = np.array([[1.0, 0.0, -dy], [0.0, 1.0, dx], [0.0, 0.0, 1.0]])
-    g = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     out = f @ np.asarray(cov, dtype=float) @ f.T + (g * np.asarray(sigma, float) ** 2) @ g.T
     return 0.5 * (out + out.T)

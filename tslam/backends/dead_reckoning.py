@@ -20,14 +20,12 @@ class DeadReckoning:
     def __init__(self, context: RunContext, rng: np.random.Generator):
         self._pose = np.asarray(context.initial_pose, dtype=float).copy()
         self._cov = np.zeros((3, 3))
-        self._started = False
 
     def step(self, step: Step) -> np.ndarray:
-        if self._started:  # the first step's odometry is zero: the initial pose is given
+        if step.index > 0:  # the first step's odometry is zero: the initial pose is given
             self._cov = odometry.propagate_covariance(
                 self._pose, step.odometry, self._cov, step.odometry_sigma
             )
-        self._started = True
         self._pose = geometry.compose(self._pose, step.odometry)
         return self._pose
 

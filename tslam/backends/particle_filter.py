@@ -624,7 +624,7 @@ class ParticleFilter:
 
             self._scan_odometry = scan_odometry.for_context(context)
         self.best = 0
-        self._covariance = np.zeros((3, 3))
+        self._spread_of = (self.poses, None, self.poses[0].copy())
         self.last_weights: np.ndarray | None = None  # normalised weights of the last step
         self.last_indexes: np.ndarray | None = None  # resampling indexes of the last step
         self._trig = (np.cos(self.poses[:, 2]), np.sin(self.poses[:, 2]))
@@ -650,7 +650,8 @@ class ParticleFilter:
         self._move(step)
         w = self._weigh(step, contacts, free)
         pose = self._output(w)
-        self._covariance = spread_about(self.poses, w, pose)
+        # covariance() reads these; resampling and motion rebind self.poses, never write it
+        self._spread_of = (self.poses, w, pose)
         before = self.poses.astype(np.float32) if self.settings.smoothed_output else None
         groups = self._resample(w)
         if before is not None:
@@ -756,7 +757,7 @@ class ParticleFilter:
         """The online output's uncertainty after the last step ``(3, 3)``: the weighted
         second moment of the cloud about the output pose (x, y, heading wrapped), i.e. the
         filter's own mean squared error of its output (zero for one particle)."""
-        return self._covariance.copy()
+        return spread_about(*self._spread_of)
 
     def smoothed(self) -> np.ndarray | None:
         """The path ``(N, 3)`` of the highest-posterior particle after the last step: its pose

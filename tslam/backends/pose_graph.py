@@ -818,11 +818,9 @@ def _to_k_frame(cov, theta) -> np.ndarray:
 
 
 def _to_world(pose, cov_body) -> np.ndarray:
-    """gtsam's ``Pose2`` marginal (right perturbation, the pose's own frame) in world axes."""
-    t = np.eye(3)
-    t[:2, :2] = geometry.rotation_matrix(pose[2])
-    out = t @ np.asarray(cov_body, float) @ t.T
-    return 0.5 * (out + out.T)
+    """gtsam's ``Pose2`` marginal (right perturbation, the pose's own frame) in world axes:
+    the inverse of :func:`_to_k_frame`'s turn."""
+    return _to_k_frame(cov_body, -pose[2])
 
 
 def _world_position_covariance(pose, cov_body) -> np.ndarray:
