@@ -5,7 +5,14 @@ import pytest
 
 from tslam import geometry, grid, sources
 from tslam.backends.base import RunContext, Step, make_backend
-from tslam.backends.particle_filter import ParticleFilter, contact_directions, shaft_points
+from tslam.backends.particle_filter import (
+    ParticleFilter,
+    contact_directions,
+    regularise,
+    shaft_points,
+    spread_about,
+    weighted_mean_pose,
+)
 from tslam.backends.pf_reference import ReferenceParticleFilter
 from tslam.errors import TslamError, UsageError
 from tslam.robot.simulator import simulate
@@ -92,6 +99,16 @@ def run_pair(log, lam, steps, **settings):
             "resample": "neff",
             "output": "mean",
         },
+        {
+            "n_particles": 6,
+            "mode": "localisation",
+            "localisation_model": "clearance",
+            "clearance_resolution_m": 0.01,
+            "likelihood_gain": 0.5,
+            "resample": "neff",
+            "regularise_bandwidth": 0.3,
+        },
+        {"n_particles": 8, "regularise_bandwidth": 0.5},
     ],
 )
 def test_fast_filter_agrees_with_reference(short_log, settings):
@@ -566,3 +583,63 @@ def test_the_filters_covariance_is_its_clouds_spread_about_the_output(long_log):
     by_hand = sum(w * np.outer(x, x) for w, x in zip(loc.last_weights, d, strict=True))
     np.testing.assert_allclose(loc.covariance(), by_hand, rtol=1e-10, atol=1e-15)
     assert not np.allclose(loc.last_weights, 1.0 / loc.n)
+
+
+def test_regularising_keeps_the_weighted_clouds_mean_and_covariance():
+    """Step 6 on a known cloud: poses drawn around a heading near +-pi (so the wrap matters),
+    weighted, resampled, then regularised. The result's mean and covariance are those of the
+    weighted cloud (to the sampling error of 200,000 particles), while the copies of one
+    parent are spread apart; without the shrinkage (a = 1) the covariance would be
+    (1 + h^2) times as large, which the same check refuses."""
+    rng = np.random.default_rng(7)
+    n, h = 200_000, 0.4
+    cov = np.array([[0.04, 0.01, 0.002], [0.01, 0.02, -0.001], [0.002, -0.001, 0.01]])
+    before = rng.multivariate_normal([1.0, -2.0, np.pi - 0.05], cov, size=n)
+    before[:, 2] = geometry.wrap_angle(before[:, 2])
+    w = np.exp(-0.5 * ((before[:, 0] - 1.1) / 0.15) ** 2)
+    w /= w.sum()
+    mean = weighted_mean_pose(before, w)
+    target = spread_about(before, w, mean)
+    idx = np.sort(rng.choice(n, size=n, p=w))
+    out = regularise(before[idx], before, w, h, np.random.default_rng(8))
+    got_mean = weighted_mean_pose(out, np.full(n, 1.0 / n))
+    d = out - got_mean
+    d[:, 2] = geometry.wrap_angle(d[:, 2])
+    assert np.all(np.abs(out[:, 2]) <= np.pi)
+    scale = np.sqrt(np.diag(target))
+    # the mean's sampling error is about scale / sqrt(n) = 0.002 scale
+    assert np.all(np.abs(geometry.wrap_angle(got_mean - mean)) < 0.01 * scale)
+    got = d.T @ d / n
+    z = (got - target) / np.outer(scale, scale)
+    assert np.all(np.abs(z) < 0.03), z
+    # the copies of one parent now differ
+    assert len(np.unique(out[:, 0])) == n
+    # the same jitter without the shrinkage overshoots by h^2, and the check above sees it
+    root = np.linalg.cholesky(target)
+    loose = before[idx] + h * np.random.default_rng(8).standard_normal((n, 3)) @ root.T
+    dl = loose - weighted_mean_pose(loose, np.full(n, 1.0 / n))
+    dl[:, 2] = geometry.wrap_angle(dl[:, 2])
+    zl = (dl.T @ dl / n - target) / np.outer(scale, scale)
+    assert np.max(np.abs(np.diag(zl))) > 0.1
+
+
+def test_regularising_spreads_the_copies_of_a_parent(long_log):
+    """With every-step resampling the plain filter's copies of one parent share its pose until
+    the next motion; regularised, no two particles share a pose after a resampling, and an
+    unregularised run from the same seed differs."""
+    src = sources.open_source(long_log, 1.0)
+    runs = {}
+    for h in (0.0, 0.3):
+        pf = ParticleFilter(src.context, np.random.default_rng(3), mode="localisation",
+                            n_particles=40, regularise_bandwidth=h)  # fmt: skip
+        for k, st in enumerate(src.steps()):
+            runs[h] = pf.step(st)
+            if k == 20:
+                break
+        assert pf.last_indexes is not None
+        distinct = len(np.unique(pf.poses[:, 0]))
+        if h == 0.0:
+            assert distinct < pf.n  # some parent was copied
+        else:
+            assert distinct == pf.n
+    assert not np.allclose(runs[0.0], runs[0.3])

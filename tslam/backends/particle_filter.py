@@ -29,6 +29,8 @@ whisk (per :class:`~tslam.backends.base.Step`), in this order:
    effective sample size falls below ``neff_threshold * N``) with low-variance resampling
    (:func:`tslam.resampling.low_variance_resample`, one ``rng.random()`` per resampling).
    Weights are then reset to equal. Copying a particle copies its map's tile table only.
+   With ``regularise_bandwidth = h > 0`` the resampled cloud is then jittered by a kernel
+   that keeps its mean and covariance (Liu and West's shrinkage): see step 6.
 5. **Fuse** this whisk into each map (modes ``slam`` and ``mapping``): every free tip point
    lowers its cell by ``free_strength`` nats of log-odds (clamped at ``p_min``); then every
    contact adds ``n_blob`` Gaussian blobs at its cell: increments
@@ -40,6 +42,17 @@ whisk (per :class:`~tslam.backends.base.Step`), in this order:
    as blobs spread along the shaft). Fusing after resampling is the same maths as before it
    (copies of a particle share its pose until the next motion) and lets copies share the
    update.
+6. **Regularise** (``regularise_bandwidth = h > 0``, only after a resampling; off by
+   default, the paper has none): every particle moves to
+   ``mean + a (x_i - mean) + h S z_i``, ``a = sqrt(1 - h^2)``, ``z = rng.standard_normal((N,
+   3))``, where ``mean`` and ``S S = Sigma`` are the weighted mean (circular in heading) and
+   weighted covariance (heading wrapped) of the cloud *before* the resampling, ``S`` the
+   symmetric square root (:func:`regularise`). The jitter spreads the copies of one parent
+   apart; the shrinkage towards the mean cancels what the jitter adds, so the cloud's mean
+   and covariance are, in expectation, those of the weighted cloud it was resampled from
+   (a regularised particle filter without its overdispersion). It comes after the fuse, so a
+   particle's map is built at the pose that was weighed, and the jitter acts like extra
+   motion before the next whisk.
 
 Maps start at ``p_prior`` everywhere. They are ``extent_m`` square (default 4 m: 320 cells of
 12.5 mm), centred on the arena's centre when the log carries its arena, else on the initial pose
@@ -147,6 +160,13 @@ class Settings(pydantic.BaseModel):
         "odometry",
         description="motion from the step's odometry, or from its scan-matched increment "
         "(tslam.scan_odometry, laser logs)",
+    )
+    regularise_bandwidth: float = pydantic.Field(
+        0.0,
+        ge=0,
+        lt=1,
+        description="h of the moment-keeping kernel jitter after each resampling (step 6 of "
+        "the module docstring; Liu and West's shrinkage); 0: off (the paper)",
     )
     proposal_samples: int = pydantic.Field(
         1,
@@ -575,6 +595,24 @@ def spread_about(poses: np.ndarray, w: np.ndarray | None, pose: np.ndarray) -> n
     return (w[:, None] * d).T @ d
 
 
+def regularise(
+    poses: np.ndarray, before: np.ndarray, w: np.ndarray, h: float, rng: np.random.Generator
+) -> np.ndarray:
+    """Step 6: ``mean + a (poses - mean) + h S z`` ``(N, 3)`` for resampled ``poses``, where
+    ``mean`` and ``Sigma = S S`` are the weighted mean pose and covariance of ``before`` under
+    weights ``w`` (``S`` the symmetric square root, zero along directions without spread),
+    ``a = sqrt(1 - h^2)``, ``z = rng.standard_normal((N, 3))``; headings wrapped."""
+    mean = weighted_mean_pose(before, w)
+    val, vec = np.linalg.eigh(spread_about(before, w, mean))
+    root = (vec * np.sqrt(np.maximum(val, 0.0))) @ vec.T
+    z = rng.standard_normal((len(poses), 3))
+    d = poses - mean
+    d[:, 2] = geometry.wrap_angle(d[:, 2])
+    out = mean + math.sqrt(1.0 - h * h) * d + h * z @ root
+    out[:, 2] = geometry.wrap_angle(out[:, 2])
+    return out
+
+
 def normalised_log_weights(log_w: np.ndarray) -> np.ndarray:
     """``log w - log sum exp(log w)``."""
     top = np.max(log_w)
@@ -651,13 +689,19 @@ class ParticleFilter:
         w = self._weigh(step, contacts, free)
         pose = self._output(w)
         # covariance() reads these; resampling and motion rebind self.poses, never write it
-        self._spread_of = (self.poses, w, pose)
+        weighed = self.poses
+        self._spread_of = (weighed, w, pose)
         before = self.poses.astype(np.float32) if self.settings.smoothed_output else None
         groups = self._resample(w)
         if before is not None:
             idx = self.last_indexes
             self._history.append((before, None if idx is None else idx.astype(np.int32)))
         self._fuse(step, contacts, free, groups)
+        if self.last_indexes is not None and self.settings.regularise_bandwidth > 0:
+            self.poses = regularise(
+                self.poses, weighed, w, self.settings.regularise_bandwidth, self.rng
+            )
+            self._trig = (np.cos(self.poses[:, 2]), np.sin(self.poses[:, 2]))
         self._n_steps += 1
         return pose
 

@@ -252,6 +252,7 @@ class ReferenceParticleFilter:
             self.last_weights = w
             self.best = int(np.argmax(w))
             mean_pose = weighted_mean_pose(self.poses, w)
+            weighed = self.poses
             neff = resampling.effective_sample_size(w)
             if s.resample == "every-step" or neff < s.neff_threshold * self.n:
                 idx = resampling.low_variance_resample(w, self.rng)
@@ -276,7 +277,30 @@ class ReferenceParticleFilter:
                     m, self.maps[i], self.poses[i], cos_t[i], sin_t[i], contacts, free,
                     directions, s.fuse_order == "contacts-first",
                 )  # fmt: skip
+        if self.last_indexes is not None and s.regularise_bandwidth > 0:
+            self._regularise(weighed, w)
         return pose
+
+    def _regularise(self, weighed: np.ndarray, w: np.ndarray) -> None:
+        """Step 6, one particle at a time: shrink towards the weighed cloud's mean by
+        ``a = sqrt(1 - h^2)`` and add ``h`` times its covariance's symmetric root times ``z``."""
+        h = self.settings.regularise_bandwidth
+        mean = weighted_mean_pose(weighed, w)
+        cov = np.zeros((3, 3))
+        for i in range(len(weighed)):
+            d = weighed[i] - mean
+            d[2] = geometry.wrap_angle(d[2])
+            cov += w[i] * np.outer(d, d)
+        val, vec = np.linalg.eigh(cov)
+        root = vec @ np.diag(np.sqrt(np.clip(val, 0.0, None))) @ vec.T
+        z = self.rng.standard_normal((self.n, 3))
+        a = math.sqrt(1.0 - h * h)
+        for i in range(self.n):
+            d = self.poses[i] - mean
+            d[2] = geometry.wrap_angle(d[2])
+            x = mean + a * d + h * (root @ z[i])
+            x[2] = geometry.wrap_angle(x[2])
+            self.poses[i] = x
 
     def _sampled_proposal(self, step: Step) -> np.ndarray:
         """``proposal_samples = K``, one particle and one candidate at a time: K motions per
