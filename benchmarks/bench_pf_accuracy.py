@@ -24,8 +24,9 @@ Localisation runs four times, slam twice. Localisation: with the defaults (the p
 settings), with the settings ``SELECTED["localisation"]`` below (the paper's map, tempered),
 with ``SELECTED["localisation_shaft"]`` (the shaft model), both chosen on two *other* simulated
 logs (``shrewbot-arena@7`` and ``@8``, 2857 whisks each; see docs/particle_filter.md), never on
-this log, and with ``SELECTED["localisation_shaft_k5"]`` (the same with 5 proposal samples per
-particle, compared on the tuning logs @7-@10). SLAM: with the defaults (only the contacts score a particle) and with the free points
+this log, with ``SELECTED["localisation_shaft_k5"]`` (the same with 5 proposal samples per
+particle, compared on the tuning logs @7-@10) and with ``SELECTED["localisation_shaft_regularised"]``
+(the same with a moment-keeping jitter after each resampling, chosen on the tuning logs @7-@16). SLAM: with the defaults (only the contacts score a particle) and with the free points
 scored too (``FREE_SCORED``, the other reading of the paper). Every run reports the
 online output (the highest-posterior particle at each whisk, the paper's) and the smoothed one
 (the final best particle's own path); the pass criteria are applied to the online output.
@@ -73,6 +74,16 @@ SELECTED = {
 #: ``localisation_shaft``: E median lower on all four and as many runs over 0.3 m (13
 #: of 32), and a filter whose spread covers the truth (docs/particle_filter.md, session 8).
 SELECTED["localisation_shaft_k5"] = {**SELECTED["localisation_shaft"], "proposal_samples": 5}
+#: The shaft model with the moment-keeping jitter after each resampling (``regularise_bandwidth``
+#: 0.2), chosen on the tuning logs @7-@16 (8 filter seeds each, two draws: 28 and 23 of 80 runs
+#: over 0.3 m against 34 for ``localisation_shaft``; bandwidths 0.1 / 0.3 on @11-@16: 21 / 18
+#: of 48 against 21). Run once on this log after that: worse (E 57 mm, 5 of 10 over 0.3 m,
+#: against 36.7 mm and 3 of 10), so an option measured beside the selection, not the selection
+#: (docs/particle_filter.md, session 9).
+SELECTED["localisation_shaft_regularised"] = {
+    **SELECTED["localisation_shaft"],
+    "regularise_bandwidth": 0.2,
+}
 #: The other reading of the paper for SLAM: the free points score a particle too (the default
 #: before; on the tuning logs it made full SLAM worse than its input on every run).
 FREE_SCORED = {"free_weight": 1.0}
@@ -262,6 +273,11 @@ def main(argv=None) -> int:
                   f"{SELECTED['localisation_shaft_k5']}")  # fmt: skip
             out["localisation_shaft_k5"] = localisation(
                 args.seeds, SELECTED["localisation_shaft_k5"]
+            )
+            print(f"localisation, the shaft model, regularised "
+                  f"{SELECTED['localisation_shaft_regularised']}")  # fmt: skip
+            out["localisation_shaft_regularised"] = localisation(
+                args.seeds, SELECTED["localisation_shaft_regularised"]
             )
         else:
             print("slam, default settings (contacts score)")
