@@ -1,6 +1,7 @@
 """One run to one self-describing result folder, and back unchanged."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pydantic
@@ -131,3 +132,26 @@ def test_loading_a_folder_that_is_not_a_result_is_a_clear_error(tmp_path):
 
     with pytest.raises(TslamError, match="not a readable run result"):
         RunResult.load(tmp_path)
+
+
+def test_the_code_fingerprint_follows_the_sources_and_not_the_file_order(tmp_path):
+    import tslam
+    from tslam.run import code_fingerprint, versions
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    for root, order in ((a, ("x.py", "sub/y.py")), (b, ("sub/y.py", "x.py"))):
+        for name in order:  # the same files, made in another order
+            (root / name).parent.mkdir(parents=True, exist_ok=True)
+            (root / name).write_text(f"# {name}\nVALUE = 1\n")
+    assert code_fingerprint(a) == code_fingerprint(b)
+    (b / "notes.txt").write_text("not code")
+    assert code_fingerprint(a) == code_fingerprint(b)
+    (b / "sub" / "y.py").write_text("# sub/y.py\nVALUE = 2\n")
+    assert code_fingerprint(a) != code_fingerprint(b)
+    (b / "sub" / "y.py").write_text("# sub/y.py\nVALUE = 1\n")
+    assert code_fingerprint(a) == code_fingerprint(b)
+    (b / "sub" / "y.py").rename(b / "sub" / "z.py")  # same bytes, another module
+    assert code_fingerprint(a) != code_fingerprint(b)
+    own = code_fingerprint(Path(tslam.__file__).parent)
+    assert versions()["tslam_code"] == code_fingerprint() == own
+    assert len(own) == 16 and int(own, 16) >= 0

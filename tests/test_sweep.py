@@ -1,6 +1,7 @@
 """Sweeps on a real Dask cluster: expansion, seeds, bad specs, failures, streaming, resumption."""
 
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -324,3 +325,56 @@ def test_two_sweeps_never_write_one_store_at_once(env, tmp_path):
         with pytest.raises(UsageError, match="another sweep is running into"):
             sweep.run_sweep(s, client=env["client"])
     assert sweep.run_sweep(s, client=env["client"]).n_skipped == 3
+
+
+def test_a_sweep_resumed_under_other_code_refuses_then_redoes_or_keeps_those_runs(
+    env, tmp_path, capsys, caplog
+):
+    """Two runs stored as if another version of tslam had made them, and one from before runs
+    carried a fingerprint: resuming refuses by default and touches nothing; ``keep`` uses them;
+    ``redo`` runs exactly those three again, keeps the old records in the file, and gives the
+    same table as before (the code did not really change, and the seeds are the same)."""
+    from tslam.run import code_fingerprint
+
+    out = tmp_path / "s"
+    s = spec(env, out)
+    first = sweep.run_sweep(s, client=env["client"])
+    n = first.n_ok
+    assert n == 14 and first.n_stale == 0  # dead reckoning at 2 noise levels, Noisy 2 x 2 x 3
+    table = tables.sweep_table(out, fmt="csv", timing=False)
+    store = out / sweep.STORE_FILE
+    records = [json.loads(line) for line in store.read_text().splitlines()]
+    assert {r["result"]["versions"]["tslam_code"] for r in records} == {code_fingerprint()}
+    records[0]["result"]["versions"]["tslam_code"] = "0" * 16
+    records[5]["result"]["versions"]["tslam_code"] = "f" * 16
+    del records[9]["result"]["versions"]["tslam_code"]
+    store.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in records))
+    changed = sorted(records[i]["run_id"] for i in (0, 5, 9))
+    assert sorted(sweep.stale_runs(sweep.read_store(out), code_fingerprint())) == changed
+    before = store.read_bytes()
+
+    with pytest.raises(UsageError, match=f"3 of its {n} stored runs were made by other tslam"):
+        sweep.run_sweep(s, client=env["client"])
+    argv = ["bench", "--log", env["log"], "--methods", "dead-reckoning,sweep_helpers:Noisy",
+            "--grid", "noise_level=0.5,1.0", "--grid", "jitter=0.0,0.02", "--realisations", "3",
+            "--seed", "11", "--out", str(out), "--quiet"]  # fmt: skip
+    assert cli.main(argv) == 2
+    assert "--stale redo" in capsys.readouterr().err
+    assert store.read_bytes() == before  # nothing ran, nothing was lost
+
+    kept = sweep.run_sweep(s, client=env["client"], stale="keep")
+    assert (kept.n_skipped, kept.n_ok, kept.n_stale) == (n, 0, 3)
+    with caplog.at_level(logging.WARNING, logger="tslam.report.tables"):
+        tables.sweep_table(out)
+    assert "made by 4 versions of the tslam code" in caplog.text  # ours, two others, none
+    caplog.clear()
+    redone = sweep.run_sweep(s, client=env["client"], stale="redo")
+    assert (redone.n_skipped, redone.n_ok, redone.n_stale) == (n - 3, 3, 3)
+    lines = store.read_text().splitlines()
+    assert len(lines) == n + 3 and lines[:n] == before.decode().splitlines()
+    assert sorted(json.loads(line)["run_id"] for line in lines[n:]) == changed
+    assert sweep.stale_runs(sweep.read_store(out), code_fingerprint()) == []
+    assert tables.sweep_table(out, fmt="csv", timing=False) == table
+    assert "versions of the tslam code" not in caplog.text
+    again = sweep.run_sweep(s, client=env["client"])
+    assert (again.n_skipped, again.n_ok, again.n_stale) == (n, 0, 0)

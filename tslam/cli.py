@@ -217,6 +217,13 @@ def _add_bench(sub):
     p.add_argument("--scheduler", help="a Dask scheduler address (tcp://host:port)")
     p.add_argument("--workers", type=int, default=None, help="local cluster workers")
     p.add_argument("--retry-failed", action="store_true", help="run failed runs again")
+    p.add_argument(
+        "--stale",
+        choices=["error", "redo", "keep"],
+        default="error",
+        help="stored runs made by other tslam code: refuse to resume (default), run them "
+        "again, or keep them",
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_bench)
 
@@ -240,6 +247,7 @@ def _cmd_bench(args) -> int:
         n_workers=args.workers,
         progress=not args.quiet,
         retry_failed=args.retry_failed,
+        stale=args.stale,
     )
     print(summary)
     return 1 if summary.n_failed else 0

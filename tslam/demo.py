@@ -65,6 +65,7 @@ def main_job(
         progress=progress,
         retry_failed=True,
         unavailable="record",
+        stale="redo",  # the main job shows what this code does
     )
     log.info("%s", outcome)
     (out / "table.md").write_text(tables.sweep_table(folder, fmt="md") + "\n")

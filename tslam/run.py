@@ -3,7 +3,9 @@
 The pipeline owns everything around the back-end: it opens the log, builds the back-end with
 validated settings and a generator seeded from ``seed``, feeds it every step while timing each
 one, computes the metrics of the online and (where there is one) the smoothed estimate, and
-records the versions of tslam and its main dependencies. A result is saved as one folder:
+records the versions of tslam and its main dependencies, and a fingerprint of tslam's own
+source (:func:`code_fingerprint`: a sweep resumed after the code changed tells its runs apart
+by it). A result is saved as one folder:
 
 - ``result.json``: method, seed, log, noise level, settings, metrics, metrics_smoothed, timing,
   peak_rss_mb, versions, diagnostics, the odometry model;
@@ -19,6 +21,7 @@ records the versions of tslam and its main dependencies. A result is saved as on
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
@@ -39,8 +42,28 @@ log = logging.getLogger(__name__)
 _VERSIONED = ("numpy", "scipy", "gtsam", "open3d", "evo", "numba", "dask")
 
 
+def code_fingerprint(root: str | Path | None = None) -> str:
+    """A digest (16 hex digits) of every ``.py`` file under ``root`` (default: the installed
+    ``tslam`` package): SHA-256 over each file's path relative to ``root`` and its bytes, in
+    sorted path order. Any edit to tslam's code changes it; the file system's order does not.
+    Methods loaded from elsewhere (``module:Class``) are not covered."""
+    if root is None:
+        return _OWN_FINGERPRINT
+    root = Path(root)
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py"), key=lambda q: q.relative_to(root).as_posix()):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+        digest.update(path.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
+# taken when this module is imported, so that it describes the code this process runs even if
+# the files change afterwards
+_OWN_FINGERPRINT = code_fingerprint(Path(__file__).resolve().parent)
+
+
 def versions() -> dict:
-    out = {"tslam": __version__}
+    out = {"tslam": __version__, "tslam_code": code_fingerprint()}
     for name in _VERSIONED:
         try:
             out[name] = metadata.version(name)

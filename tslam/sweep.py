@@ -26,7 +26,12 @@ A back-end whose class sets ``deterministic = True`` (dead reckoning, the pose g
 no random numbers) runs realisation 0 only: its other realisations would repeat its numbers.
 
 Resume: running the same spec into the same folder skips every run already in the store; a
-half-written last line (a sweep killed while writing) is dropped first.
+half-written last line (a sweep killed while writing) is dropped first. Each run's result
+carries the fingerprint of the tslam code that made it (``versions.tslam_code``,
+:func:`tslam.run.code_fingerprint`). If stored runs were made by other code, resuming refuses
+(``stale="error"``) unless told to run them again (``"redo"``: the new records supersede the old,
+which stay in the store file) or to keep them (``"keep"``), so that one table never mixes
+code versions unawares.
 """
 
 from __future__ import annotations
@@ -120,6 +125,7 @@ class SweepOutcome:
     wall_s: float
     n_workers: int
     failed: list = field(default_factory=list)  # run ids
+    n_stale: int = 0  # stored runs made by other tslam code (redone or kept, per ``stale``)
 
     def __str__(self) -> str:
         text = (
@@ -128,6 +134,8 @@ class SweepOutcome:
             f"in {self.wall_s:.1f} s on {self.n_workers} worker(s); "
             f"tables: tslam table {self.out}"
         )
+        if self.n_stale:
+            text += f"\n{self.n_stale} stored run(s) had been made by other tslam code"
         if self.failed:
             text += f"\nfailed runs: {', '.join(self.failed[:10])}" + (
                 " ..." if len(self.failed) > 10 else ""
@@ -573,6 +581,7 @@ def run_sweep(
     retry_failed: bool = False,
     on_record: Callable[[dict], None] | None = None,
     unavailable: str = "error",
+    stale: str = "error",
 ) -> SweepOutcome:
     """Run every run of ``spec`` not yet in its store, on Dask; returns a :class:`SweepOutcome`.
 
@@ -581,9 +590,13 @@ def run_sweep(
     (default: the machine's cores) with one thread each is started and closed afterwards.
     ``retry_failed`` runs again the runs whose record is a failure. ``on_record`` is called in
     the client with each record once it is in the store. ``unavailable``: see :func:`expand`.
+    ``stale``: what to do with stored runs that other tslam code made (module docstring):
+    ``"error"`` (a :class:`UsageError` before anything runs), ``"redo"`` or ``"keep"``.
     Logs must be readable by the workers (named simulated datasets are made on first use, here
     first, so workers never race to).
     """
+    if stale not in ("error", "redo", "keep"):
+        raise UsageError(f"stale must be 'error', 'redo' or 'keep', got {stale!r}")
     if not spec.out:
         raise UsageError("the sweep has no output folder (--out)")
     out = Path(spec.out)
@@ -591,7 +604,7 @@ def run_sweep(
     _prepare_folder(out, spec)
     with _locked(out):
         return _run_tasks(
-            out, tasks, scheduler, n_workers, progress, client, retry_failed, on_record
+            out, tasks, scheduler, n_workers, progress, client, retry_failed, on_record, stale
         )
 
 
@@ -612,15 +625,42 @@ def _locked(out: Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
+def stale_runs(records: Iterable[dict], code: str) -> list[str]:
+    """The run ids of successful ``records`` whose result was made by tslam code other than
+    ``code`` (or that carry no fingerprint: made before there was one)."""
+    return [
+        r["run_id"]
+        for r in records
+        if r.get("status") == "ok"
+        and ((r.get("result") or {}).get("versions") or {}).get("tslam_code") != code
+    ]
+
+
 def _run_tasks(
-    out: Path, tasks, scheduler, n_workers, progress, client, retry_failed, on_record
+    out: Path, tasks, scheduler, n_workers, progress, client, retry_failed, on_record, stale
 ) -> SweepOutcome:
+    from tslam.run import code_fingerprint
+
     done = {r["run_id"]: r for r in read_store(out, repair=True)}
     known = {t.run_id for t in tasks}
     stray = sorted(set(done) - known)
     if stray:
         log.warning("%s: %d records in the store are not runs of this spec", out, len(stray))
+    code = code_fingerprint()
+    old = stale_runs((r for rid, r in done.items() if rid in known), code)
+    if old and stale == "error":
+        raise UsageError(
+            f"{out}: {len(old)} of its {len(done)} stored runs were made by other tslam code "
+            f"than this ({code}); run again with --stale redo to make them anew with this "
+            "code (the old records stay in the store file), or --stale keep to use them as "
+            "they are"
+        )
+    if old:
+        log.warning("%s: %d stored runs were made by other tslam code: %s", out, len(old),
+                    "running them again" if stale == "redo" else "kept as they are")  # fmt: skip
     skip = {rid for rid, r in done.items() if not (retry_failed and r.get("status") != "ok")}
+    if stale == "redo":
+        skip -= set(old)
     todo = [t for t in tasks if t.run_id not in skip]
     outcome = SweepOutcome(
         out=out,
@@ -630,6 +670,7 @@ def _run_tasks(
         n_failed=0,
         wall_s=0.0,
         n_workers=0,
+        n_stale=len(old),
     )
     if not todo:
         return outcome

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import io
+import logging
 import math
 import statistics
 from pathlib import Path
@@ -108,7 +109,17 @@ def run_rows(folder: str | Path) -> list[dict]:
     from tslam.run import default_noise_level
 
     rows = []
-    for rec in sweep.read_store(folder):
+    records = sweep.read_store(folder)
+    codes = {((r.get("result") or {}).get("versions") or {}).get("tslam_code")
+             for r in records if r.get("status") == "ok"}  # fmt: skip
+    if len(codes) > 1:
+        logging.getLogger(__name__).warning(
+            "%s: its runs were made by %d versions of the tslam code (tslam bench --stale "
+            "redo makes them all with this one)",
+            folder,
+            len(codes),
+        )
+    for rec in records:
         res = rec.get("result") or {}
         settings = dict(res.get("settings") or rec.get("settings") or {})
         noise = res.get("noise_level", rec.get("noise_level"))
