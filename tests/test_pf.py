@@ -643,3 +643,27 @@ def test_regularising_spreads_the_copies_of_a_parent(long_log):
         else:
             assert distinct == pf.n
     assert not np.allclose(runs[0.0], runs[0.3])
+
+
+@pytest.mark.parametrize(
+    ("sigma", "floor"), [(0.02, 0.1), (0.005, 0.5), (0.05, 0.01), (0.02, 0.001)]
+)
+def test_the_tabulated_swept_term_is_the_exact_one_to_a_micronat(sigma, floor):
+    """The kernels read ``log(floor + (1 - floor) Phi(d / sigma))`` from a table: at 20,000
+    distances spread over +-12 sigma (beyond the table too) it is the formula to 1e-6 nats
+    (measured: 8e-8 at the shaft model's floor 0.1, 3e-7 at 0.001, where the step from
+    log(floor) to 0 is sharpest), and
+    the table has no lower limit to give when the floor is 0 (then the exact log Phi is used)."""
+    from scipy.special import ndtr
+
+    from tslam.backends.particle_filter import free_term, free_term_table
+
+    table, start, step = free_term_table(sigma, floor)
+    d = np.random.default_rng(1).uniform(-12 * sigma, 12 * sigma, 20_000)
+    exact = np.log(floor + (1 - floor) * ndtr(d / sigma))
+    got = np.array([free_term(x, table, start, step) for x in d])
+    assert np.max(np.abs(got - exact)) < 1e-6
+    # beyond the table: Phi(-8.5) ~ 1e-17, so the lower end is log(floor) to 1e-14 relative
+    assert free_term(-1.0, table, start, step) == pytest.approx(np.log(floor), rel=1e-13)
+    assert free_term(1.0, table, start, step) == 0.0
+    assert len(free_term_table(sigma, 0.0)[0]) == 0

@@ -74,7 +74,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numba
@@ -255,6 +255,10 @@ class Model:
     clearance: np.ndarray | None = None  # (ny, nx) signed distance, m (clearance model)
     clearance_spec: grid.GridSpec | None = None
     free_weight: float = 1.0
+    # the swept-point term tabulated (free_term_table); empty where it is computed exactly
+    free_table: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    free_table_start: float = 0.0
+    free_table_step: float = 1.0
 
 
 def map_centre(setting, context: RunContext) -> np.ndarray:
@@ -277,8 +281,48 @@ def effective_free_weight(s: Settings) -> float:
     return 1.0 if s.mode == "localisation" else 0.0
 
 
+#: Cells of :func:`free_term_table` per ``free_sigma_m``, and its reach in ``free_sigma_m``.
+FREE_TABLE_CELLS_PER_SIGMA = 1024
+FREE_TABLE_REACH_SIGMAS = 8.5
+
+
+def free_term_table(free_sigma: float, free_floor: float) -> tuple[np.ndarray, float, float]:
+    """The clearance model's swept-point term ``g(d) = log(free_floor + (1 - free_floor)
+    Phi(d / free_sigma))`` tabulated for the kernels: ``(values, start, step)`` with
+    ``values[j] = g(start + j step)`` over ``d`` in +-``FREE_TABLE_REACH_SIGMAS`` sigmas,
+    ``FREE_TABLE_CELLS_PER_SIGMA`` cells per sigma. Between nodes the filter interpolates
+    linearly (:func:`free_term`; error under 1e-6 nats for floors of 0.001 and more, 8e-8
+    at 0.1: a test), beyond them it takes the end values (there ``Phi`` is 1, or under
+    1e-17: the end value is ``log(free_floor)`` to 1e-14 relative at a floor of 0.001). It replaces an ``erfc`` and a
+    ``log`` per shaft point, three quarters of the model's time. ``free_floor = 0`` has no
+    lower limit: an empty table, and the exact ``log Phi`` is used."""
+    if free_floor <= 0:
+        return np.zeros(0), 0.0, 1.0
+    from scipy.special import ndtr
+
+    step = free_sigma / FREE_TABLE_CELLS_PER_SIGMA
+    n = 2 * int(FREE_TABLE_REACH_SIGMAS * FREE_TABLE_CELLS_PER_SIGMA) + 1
+    start = -(n // 2) * step
+    d = start + step * np.arange(n)
+    return np.log(free_floor + (1.0 - free_floor) * ndtr(d / free_sigma)), float(start), step
+
+
+@numba.njit(cache=True, inline="always")
+def free_term(d: float, table: np.ndarray, start: float, step: float) -> float:
+    """:func:`free_term_table`'s ``g(d)``: linear between its nodes, its end values beyond."""
+    u = (d - start) / step
+    last = table.shape[0] - 1
+    if u <= 0.0:
+        return table[0]
+    if u >= last:
+        return table[last]
+    j = int(u)
+    return table[j] + (u - j) * (table[j + 1] - table[j])
+
+
 def build_model(context: RunContext, s: Settings) -> Model:
     """The :class:`Model` of a run (shared by the fast filter and the reference)."""
+    table = {}
     if s.mode == "localisation" and context.arena is None:
         raise TslamError(
             "mode=localisation needs the true map: a log that carries its arena (simulated logs do)"
@@ -293,6 +337,8 @@ def build_model(context: RunContext, s: Settings) -> Model:
             raise TslamError("localisation_model=clearance needs a whisker array (whisker logs)")
         clearance_spec = grid.GridSpec.centred(centre, s.extent_m, s.clearance_resolution_m)
         clearance_map = grid.rasterise_clearance(context.arena, clearance_spec)
+        values, start, step = free_term_table(s.free_sigma_m, s.free_floor)
+        table = {"free_table": values, "free_table_start": start, "free_table_step": step}
     if s.mode == "localisation":
         clearance = grid.rasterise_clearance(context.arena, spec)
         p = grid.feathered_map(clearance, s.feather_m, s.p_solid, s.p_free_space, s.solid_depth_m)
@@ -325,6 +371,7 @@ def build_model(context: RunContext, s: Settings) -> Model:
         clearance=clearance_map,
         clearance_spec=clearance_spec,
         free_weight=free_weight,
+        **table,
     )
 
 
@@ -391,8 +438,8 @@ def _logaddexp(a: float, b: float) -> float:
 
 @numba.njit(cache=True)
 def _clearance_kernel(
-    poses, pts, swept, hit, pressed, values, ox, oy, res, free_sigma, free_floor, contact_sigma,
-    log_contact_floor, free_weight,
+    poses, pts, swept, hit, pressed, values, ox, oy, res, free_sigma, table, table_start,
+    table_step, contact_sigma, log_contact_floor, free_weight,
 ):  # fmt: skip
     """:func:`clearance_log_likelihood` for every particle: ``(N,)``."""
     n, nw, ns, nf = poses.shape[0], pts.shape[0], pts.shape[1], pts.shape[2]
@@ -419,9 +466,8 @@ def _clearance_kernel(
                         + values[iy + 1, ix] * (1 - ax) * ay
                         + values[iy + 1, ix + 1] * ax * ay
                     )
-                    if swept[w, a] and free_floor > 0.0:  # one erfc and one log
-                        phi = 0.5 * math.erfc(-d / (free_sigma * math.sqrt(2.0)))
-                        free_sum += math.log(free_floor + (1.0 - free_floor) * phi)
+                    if swept[w, a] and table.shape[0] > 0:  # free_floor > 0: tabulated
+                        free_sum += free_term(d, table, table_start, table_step)
                     elif swept[w, a]:
                         free_sum += _log_ndtr(d / free_sigma)
                     if contact:  # the touching shaft's nearest approach
@@ -445,7 +491,8 @@ def clearance_log_likelihood(
     """The clearance model's log-likelihood ``(N,)`` of shaft points ``pts`` ``(W, S, F, 2)``
     (:func:`shaft_points`) seen from ``poses``: each point read in the true geometry's signed
     distance (bilinear between the four nearest cell centres, clamped at the edges); a swept
-    point is free with probability ``Phi(d / free_sigma)`` floored by ``free_floor``, summed and
+    point is free with probability ``Phi(d / free_sigma)`` floored by ``free_floor``, its log
+    read from :func:`free_term_table` (exact ``log Phi`` when the floor is 0), summed and
     times the free weight; each touching whisker's nearest approach along its shaft at contact,
     ``min_F d``, scores ``log(contact_floor + exp(-min^2 / 2 contact_sigma^2))``, where for a
     ``pressed`` whisker ``min`` is ``max(min_F d, 0)`` (in the surface is as good as on it)."""
@@ -458,8 +505,9 @@ def clearance_log_likelihood(
         np.ascontiguousarray(poses, dtype=float), np.ascontiguousarray(pts, dtype=float),
         np.ascontiguousarray(swept), np.ascontiguousarray(hit), np.ascontiguousarray(pressed),
         m.clearance,
-        spec.origin[0], spec.origin[1], spec.resolution, s.free_sigma_m, s.free_floor,
-        s.contact_sigma_m, log0(s.contact_floor), m.free_weight,
+        spec.origin[0], spec.origin[1], spec.resolution, s.free_sigma_m, m.free_table,
+        m.free_table_start, m.free_table_step, s.contact_sigma_m, log0(s.contact_floor),
+        m.free_weight,
     )  # fmt: skip
 
 

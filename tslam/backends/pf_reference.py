@@ -76,7 +76,9 @@ def clearance_log_likelihood(model: Model, s: Settings, pose, step: Step, array)
     """Step 2 for one particle under ``localisation_model=clearance``, point by point: every
     shaft point of every sweep sample, placed by ``pose``, its signed distance interpolated
     bilinearly between the four nearest cell centres; a swept point scores
-    ``log((1 - free_floor) Phi(d / free_sigma) + free_floor)`` (times the free weight), a touching
+    ``log((1 - free_floor) Phi(d / free_sigma) + free_floor)`` (times the free weight; read from
+    the model's table by linear interpolation when ``free_floor > 0``, as the fast filter does:
+    the table itself is tested against this formula), a touching
     whisker's contact ``log(contact_floor + exp(-m^2 / 2 contact_sigma^2))`` with ``m`` the
     least distance along its shaft at contact; a pressed whisker (its sweep turned by less than
     ``pressed_deg``) scores no swept points and ``m`` clipped at 0 from below."""
@@ -126,6 +128,12 @@ def clearance_log_likelihood(model: Model, s: Settings, pose, step: Step, array)
                 )
             else:
                 for d in ds:
+                    if len(model.free_table):  # the same table, read by numpy's interpolation
+                        nodes = model.free_table_start + model.free_table_step * np.arange(
+                            len(model.free_table)
+                        )
+                        free_total += float(np.interp(d, nodes, model.free_table))
+                        continue
                     log_p_free = float(log_ndtr(d / s.free_sigma_m))
                     free_total += float(
                         np.logaddexp(
