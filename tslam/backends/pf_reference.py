@@ -104,6 +104,7 @@ def clearance_log_likelihood(model: Model, s: Settings, pose, step: Step, array)
             + ax * ay * values[iy + 1, ix + 1]
         )
 
+    nodes = model.free_table_start + model.free_table_step * np.arange(len(model.free_table))
     free_total, contact_total = 0.0, 0.0
     for w in range(tips.shape[0]):
         bx, by = float(array.base[w, 0]), float(array.base[w, 1])
@@ -129,9 +130,6 @@ def clearance_log_likelihood(model: Model, s: Settings, pose, step: Step, array)
             else:
                 for d in ds:
                     if len(model.free_table):  # the same table, read by numpy's interpolation
-                        nodes = model.free_table_start + model.free_table_step * np.arange(
-                            len(model.free_table)
-                        )
                         free_total += float(np.interp(d, nodes, model.free_table))
                         continue
                     log_p_free = float(log_ndtr(d / s.free_sigma_m))
