@@ -5,7 +5,8 @@
 
 On the default log (dataset ``shrewbot-arena``, 2857 whisks), full SLAM at lambda = 1, one core
 (``NUMBA_NUM_THREADS=1``), and localisation at N_P = 100 with the paper's feathered map and
-with the shaft model (``localisation_model=clearance``). Each configuration runs in a fresh
+with the shaft model (``localisation_model=clearance``; its swept-point term read from a table,
+and computed exactly beside it for the ratio). Each configuration runs in a fresh
 process, so its peak RSS is its own; an "empty" run (same imports, numba and the filter's
 module included, same log, dead reckoning
 instead of the filter) gives the baseline RSS that the imports and the log cost. Per whisk it records wall-clock and CPU time
@@ -138,6 +139,13 @@ def main(argv=None) -> int:
             "case": f"localisation {model}", "log": args.log, "method": "pf",
             "settings": {"n_particles": 100, "mode": "localisation", "localisation_model": model},
         })  # fmt: skip
+    # the shaft model's swept-point term computed exactly (an erfc and a log per point) instead
+    # of read from its table: the same run otherwise, beside it for the ratio
+    configs.append({
+        "case": "localisation clearance, exact swept term", "log": args.log, "method": "pf",
+        "settings": {"n_particles": 100, "mode": "localisation",
+                     "localisation_model": "clearance", "tabulate_free_term": False},
+    })  # fmt: skip
     rows = [run_child(c) for c in tqdm(configs, desc="bench_pf", unit="run")]
     baseline = rows[0]["peak_rss_mb"]
     print(f"log {args.log}: {rows[0]['n_steps']} whisks, one core; baseline RSS {baseline:.0f} MiB")
@@ -156,9 +164,18 @@ def main(argv=None) -> int:
             f" of {r['map_unshared_bytes'] / 2**20:.0f} MiB unshared; cpu total "
             f"{r['cpu_total_s']:.1f} s, median N_eff {r['neff_median']:.0f}"
         )
+    by_case = {r["case"]: r for r in rows}
+    table, exact = (by_case.get(c) for c in ("localisation clearance",
+                                             "localisation clearance, exact swept term"))  # fmt: skip
+    ratio = None
+    if table and exact:
+        ratio = exact["wall_ms_median"] / table["wall_ms_median"]
+        print(f"shaft model: the exact swept term takes {ratio:.2f}x the tabulated one's time "
+              "per whisk (same run)")  # fmt: skip
     summary = {
         "log": args.log,
         "baseline_rss_mb": baseline,
+        "shaft_model_exact_over_tabulated": ratio,
         "paper_ms_per_whisk": PAPER_MS,
         "targets_ms_per_whisk": TARGET_MS,
         "runs": rows,

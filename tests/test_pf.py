@@ -108,6 +108,14 @@ def run_pair(log, lam, steps, **settings):
             "resample": "neff",
             "regularise_bandwidth": 0.3,
         },
+        {
+            "n_particles": 5,
+            "mode": "localisation",
+            "localisation_model": "clearance",
+            "clearance_resolution_m": 0.01,
+            "tabulate_free_term": False,
+            "free_weight": 1.0,
+        },
         {"n_particles": 8, "regularise_bandwidth": 0.5},
     ],
 )

@@ -200,6 +200,11 @@ class Settings(pydantic.BaseModel):
     clearance_resolution_m: float = pydantic.Field(
         0.005, gt=0, description="localisation_model=clearance: cell of the distance map, m"
     )
+    tabulate_free_term: bool = pydantic.Field(
+        True,
+        description="clearance model: read the swept-point term from a table (free_term_table; "
+        "the formula to 1e-6 nats, 2x faster), or compute an erfc and a log per point",
+    )
     shaft_fractions: tuple[float, ...] = pydantic.Field(
         (0.4, 0.7, 1.0), description="clearance model: points along each shaft (1 = the tip)"
     )
@@ -337,8 +342,9 @@ def build_model(context: RunContext, s: Settings) -> Model:
             raise TslamError("localisation_model=clearance needs a whisker array (whisker logs)")
         clearance_spec = grid.GridSpec.centred(centre, s.extent_m, s.clearance_resolution_m)
         clearance_map = grid.rasterise_clearance(context.arena, clearance_spec)
-        values, start, step = free_term_table(s.free_sigma_m, s.free_floor)
-        table = {"free_table": values, "free_table_start": start, "free_table_step": step}
+        if s.tabulate_free_term:
+            values, start, step = free_term_table(s.free_sigma_m, s.free_floor)
+            table = {"free_table": values, "free_table_start": start, "free_table_step": step}
     if s.mode == "localisation":
         clearance = grid.rasterise_clearance(context.arena, spec)
         p = grid.feathered_map(clearance, s.feather_m, s.p_solid, s.p_free_space, s.solid_depth_m)
@@ -438,8 +444,8 @@ def _logaddexp(a: float, b: float) -> float:
 
 @numba.njit(cache=True)
 def _clearance_kernel(
-    poses, pts, swept, hit, pressed, values, ox, oy, res, free_sigma, table, table_start,
-    table_step, contact_sigma, log_contact_floor, free_weight,
+    poses, pts, swept, hit, pressed, values, ox, oy, res, free_sigma, free_floor, table,
+    table_start, table_step, contact_sigma, log_contact_floor, free_weight,
 ):  # fmt: skip
     """:func:`clearance_log_likelihood` for every particle: ``(N,)``."""
     n, nw, ns, nf = poses.shape[0], pts.shape[0], pts.shape[1], pts.shape[2]
@@ -468,6 +474,9 @@ def _clearance_kernel(
                     )
                     if swept[w, a] and table.shape[0] > 0:  # free_floor > 0: tabulated
                         free_sum += free_term(d, table, table_start, table_step)
+                    elif swept[w, a] and free_floor > 0.0:  # one erfc and one log
+                        phi = 0.5 * math.erfc(-d / (free_sigma * math.sqrt(2.0)))
+                        free_sum += math.log(free_floor + (1.0 - free_floor) * phi)
                     elif swept[w, a]:
                         free_sum += _log_ndtr(d / free_sigma)
                     if contact:  # the touching shaft's nearest approach
@@ -492,7 +501,8 @@ def clearance_log_likelihood(
     (:func:`shaft_points`) seen from ``poses``: each point read in the true geometry's signed
     distance (bilinear between the four nearest cell centres, clamped at the edges); a swept
     point is free with probability ``Phi(d / free_sigma)`` floored by ``free_floor``, its log
-    read from :func:`free_term_table` (exact ``log Phi`` when the floor is 0), summed and
+    read from :func:`free_term_table` (``tabulate_free_term=False``, or a floor of 0: computed
+    exactly), summed and
     times the free weight; each touching whisker's nearest approach along its shaft at contact,
     ``min_F d``, scores ``log(contact_floor + exp(-min^2 / 2 contact_sigma^2))``, where for a
     ``pressed`` whisker ``min`` is ``max(min_F d, 0)`` (in the surface is as good as on it)."""
@@ -505,9 +515,9 @@ def clearance_log_likelihood(
         np.ascontiguousarray(poses, dtype=float), np.ascontiguousarray(pts, dtype=float),
         np.ascontiguousarray(swept), np.ascontiguousarray(hit), np.ascontiguousarray(pressed),
         m.clearance,
-        spec.origin[0], spec.origin[1], spec.resolution, s.free_sigma_m, m.free_table,
-        m.free_table_start, m.free_table_step, s.contact_sigma_m, log0(s.contact_floor),
-        m.free_weight,
+        spec.origin[0], spec.origin[1], spec.resolution, s.free_sigma_m, s.free_floor,
+        m.free_table, m.free_table_start, m.free_table_step, s.contact_sigma_m,
+        log0(s.contact_floor), m.free_weight,
     )  # fmt: skip
 
 
