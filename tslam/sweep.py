@@ -651,9 +651,9 @@ def _run_tasks(
     if old and stale == "error":
         raise UsageError(
             f"{out}: {len(old)} of its {len(done)} stored runs were made by other tslam code "
-            f"than this ({code}); run again with --stale redo to make them anew with this "
-            "code (the old records stay in the store file), or --stale keep to use them as "
-            "they are"
+            f"than this ({code}); run again with --stale redo (stale='redo') to make them anew "
+            "with this code (the old records stay in the store file), or --stale keep to use "
+            "them as they are"
         )
     if old:
         log.warning("%s: %d stored runs were made by other tslam code: %s", out, len(old),
