@@ -132,7 +132,11 @@ def main(argv=None) -> dict:
     )  # fmt: skip
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--settings", default="{}", help="graph settings as JSON")
-    p.add_argument("--out", type=Path, default=OUT)
+    p.add_argument(
+        "--out", type=Path, default=None,
+        help=f"the JSON to write (default: {OUT.name} for the evaluation run, i.e. the default "
+        "logs, settings and steps; a tuning run writes nothing unless given --out)",
+    )  # fmt: skip
     p.add_argument("--jobs", type=int, default=1, help="logs run in parallel processes")
     args = p.parse_args(argv)
     settings = json.loads(args.settings)
@@ -173,7 +177,15 @@ def main(argv=None) -> dict:
     }
     from tslam.report import write_json
 
-    write_json(args.out, out)
+    evaluation = (args.first_seed, args.logs, settings, args.max_steps) == (
+        DEFAULT_SEED,
+        10,
+        {},
+        None,
+    )
+    path = args.out or (OUT if evaluation else None)
+    if path is not None:
+        write_json(path, out)
     s = out["summary"]
     print(
         f"Omega smoothed median {s['omega_smoothed']['median']:.3f} max "
@@ -186,7 +198,9 @@ def main(argv=None) -> dict:
         f"wall, {s['total_cpu_s']['median']:.1f} s CPU (medians over logs)"
     )
     print("targets:", s["targets"])
-    print(f"wrote {args.out}")
+    print(
+        f"wrote {path}" if path is not None else "a tuning run: nothing written (--out to keep it)"
+    )
     return out
 
 
