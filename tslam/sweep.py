@@ -625,15 +625,16 @@ def _locked(out: Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
+def record_code(record: dict) -> str | None:
+    """The fingerprint of the tslam code that made a stored run's result (None: a failed run,
+    or one made before results carried it)."""
+    return ((record.get("result") or {}).get("versions") or {}).get("tslam_code")
+
+
 def stale_runs(records: Iterable[dict], code: str) -> list[str]:
     """The run ids of successful ``records`` whose result was made by tslam code other than
     ``code`` (or that carry no fingerprint: made before there was one)."""
-    return [
-        r["run_id"]
-        for r in records
-        if r.get("status") == "ok"
-        and ((r.get("result") or {}).get("versions") or {}).get("tslam_code") != code
-    ]
+    return [r["run_id"] for r in records if r.get("status") == "ok" and record_code(r) != code]
 
 
 def _run_tasks(

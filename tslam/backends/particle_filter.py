@@ -298,8 +298,8 @@ def free_term_table(free_sigma: float, free_floor: float) -> tuple[np.ndarray, f
     ``FREE_TABLE_CELLS_PER_SIGMA`` cells per sigma. Between nodes the filter interpolates
     linearly (:func:`free_term`; error under 1e-6 nats for floors of 0.001 and more, 8e-8
     at 0.1: a test), beyond them it takes the end values (there ``Phi`` is 1, or under
-    1e-17: the end value is ``log(free_floor)`` to 1e-14 relative at a floor of 0.001). It replaces an ``erfc`` and a
-    ``log`` per shaft point, three quarters of the model's time. ``free_floor = 0`` has no
+    1e-17: the end value is ``log(free_floor)`` to 1e-14 relative at a floor of 0.001). It
+    replaces an ``erfc`` and a ``log`` per shaft point, three quarters of the model's time. ``free_floor = 0`` has no
     lower limit: an empty table, and the exact ``log Phi`` is used."""
     if free_floor <= 0:
         return np.zeros(0), 0.0, 1.0
@@ -605,8 +605,13 @@ def contact_directions(
 def motion(poses: np.ndarray, step: Step, rng: np.random.Generator, scale: float) -> np.ndarray:
     """Step 1: ``poses (N, 3) (+) (odometry + scale * sigma * z)``, one ``standard_normal`` call."""
     z = rng.standard_normal((len(poses), 3))
+    return geometry.compose(poses, noisy_increments(step, z, scale))
+
+
+def noisy_increments(step: Step, z: np.ndarray, scale: float) -> np.ndarray:
+    """``odometry + scale * odometry_sigma * z`` for standard normal draws ``z (..., 3)``."""
     sigma = scale * np.asarray(step.odometry_sigma, dtype=float)
-    return geometry.compose(poses, np.asarray(step.odometry, dtype=float) + sigma * z)
+    return np.asarray(step.odometry, dtype=float) + sigma * z
 
 
 def sampled_proposal(
@@ -622,8 +627,7 @@ def sampled_proposal(
     n = len(poses)
     z = rng.standard_normal((n, k, 3))
     u = rng.random(n)
-    sigma = scale * np.asarray(step.odometry_sigma, dtype=float)
-    inc = (np.asarray(step.odometry, dtype=float) + sigma * z).reshape(n * k, 3)
+    inc = noisy_increments(step, z, scale).reshape(n * k, 3)
     cand = geometry.compose(np.repeat(poses, k, axis=0), inc)
     ll = np.asarray(score(cand), dtype=float).reshape(n, k)
     top = np.max(ll, axis=1, keepdims=True)
@@ -648,9 +652,15 @@ def spread_about(poses: np.ndarray, w: np.ndarray | None, pose: np.ndarray) -> n
     """``sum w_i d_i d_i^T`` ``(3, 3)``, ``d_i`` particle ``i`` minus ``pose`` (heading
     wrapped); equal weights when ``w`` is None."""
     w = np.full(len(poses), 1.0 / len(poses)) if w is None else w
+    d = deviations(poses, pose)
+    return (w[:, None] * d).T @ d
+
+
+def deviations(poses: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """``poses (N, 3) - pose`` with the heading differences wrapped."""
     d = poses - pose
     d[:, 2] = geometry.wrap_angle(d[:, 2])
-    return (w[:, None] * d).T @ d
+    return d
 
 
 def regularise(
@@ -664,9 +674,7 @@ def regularise(
     val, vec = np.linalg.eigh(spread_about(before, w, mean))
     root = (vec * np.sqrt(np.maximum(val, 0.0))) @ vec.T
     z = rng.standard_normal((len(poses), 3))
-    d = poses - mean
-    d[:, 2] = geometry.wrap_angle(d[:, 2])
-    out = mean + math.sqrt(1.0 - h * h) * d + h * z @ root
+    out = mean + math.sqrt(1.0 - h * h) * deviations(poses, mean) + h * z @ root
     out[:, 2] = geometry.wrap_angle(out[:, 2])
     return out
 
@@ -723,7 +731,7 @@ class ParticleFilter:
         self._spread_of = (self.poses, None, self.poses[0].copy())
         self.last_weights: np.ndarray | None = None  # normalised weights of the last step
         self.last_indexes: np.ndarray | None = None  # resampling indexes of the last step
-        self._trig = (np.cos(self.poses[:, 2]), np.sin(self.poses[:, 2]))
+        self._set_poses(self.poses)
         self._started = False
         self._n_steps = 0
         self._n_resamples = 0
@@ -756,10 +764,9 @@ class ParticleFilter:
             self._history.append((before, None if idx is None else idx.astype(np.int32)))
         self._fuse(step, contacts, free, groups)
         if self.last_indexes is not None and self.settings.regularise_bandwidth > 0:
-            self.poses = regularise(
-                self.poses, weighed, w, self.settings.regularise_bandwidth, self.rng
+            self._set_poses(
+                regularise(self.poses, weighed, w, self.settings.regularise_bandwidth, self.rng)
             )
-            self._trig = (np.cos(self.poses[:, 2]), np.sin(self.poses[:, 2]))
         self._n_steps += 1
         return pose
 
@@ -777,7 +784,12 @@ class ParticleFilter:
         elif self._started:
             self.poses = geometry.compose(self.poses, np.asarray(step.odometry, dtype=float))
         self._started = True
-        self._trig = (np.cos(self.poses[:, 2]), np.sin(self.poses[:, 2]))
+        self._set_poses(self.poses)
+
+    def _set_poses(self, poses: np.ndarray) -> None:
+        """The particles' poses and the cosines and sines of their headings (the kernels')."""
+        self.poses = poses
+        self._trig = (np.cos(poses[:, 2]), np.sin(poses[:, 2]))
 
     def _weigh(self, step: Step, contacts: np.ndarray, free: np.ndarray) -> np.ndarray | None:
         """2-3. Weights ``(N,)`` from the observations' likelihood; picks the output particle."""

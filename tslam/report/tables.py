@@ -110,8 +110,7 @@ def run_rows(folder: str | Path) -> list[dict]:
 
     rows = []
     records = sweep.read_store(folder)
-    codes = {((r.get("result") or {}).get("versions") or {}).get("tslam_code")
-             for r in records if r.get("status") == "ok"}  # fmt: skip
+    codes = {sweep.record_code(r) for r in records if r.get("status") == "ok"}
     if len(codes) > 1:
         logging.getLogger(__name__).warning(
             "%s: its runs were made by %d versions of the tslam code (tslam bench --stale "
