@@ -16,6 +16,18 @@ replaced by the ground truth, and the smoothed Omega of each variant is reported
 - ``true_translation``, ``true_heading``: one part true, the other measured;
 - ``along_removed``: the measured ``z`` with its error along the line from ``j`` to ``k``
   removed (the matcher's overlap bias, ``bench_match_bias.py``);
+- ``along_dropped``: the measured ``z``, with the information along the line from ``j`` to ``k``
+  removed (1 m^2 added to that variance): the loops constrain only the heading and the
+  translation across that line;
+- ``along_dropped_true_heading``: the same, with the true heading;
+- ``along_dropped_true_heading_across``: the same, with the true heading and the true
+  translation across the line (what the loops would give if what they measure besides the
+  along-line part were exact);
+- ``turn_dropped``: the measured ``z`` with the information along the turn about the wall's
+  centre removed (the direction in which a circular wall cannot see a submap move: every loop's
+  ridge; the centre is taken from the true arena, so this is an oracle too). Beside it, per log,
+  ``turn_share``: the share of the added loops' squared error (heading scaled by the wall's
+  radius) that lies along that turn;
 - ``good_only``: only the loops whose measured translation is within 0.1 m of the truth;
 - ``far_dropped``: only the loops less than ``far_gap`` (200) whisks apart;
 - ``obstacle_far_true``: none of the back-end's loops, but one loop per keyframe whose submap
@@ -51,6 +63,10 @@ VARIANTS = (
     "true_translation",
     "true_heading",
     "along_removed",
+    "along_dropped",
+    "along_dropped_true_heading",
+    "along_dropped_true_heading_across",
+    "turn_dropped",
     "good_only",
     "far_dropped",
     "obstacle_far_true",
@@ -65,7 +81,33 @@ def log_name(seed: int) -> str:
     return "shrewbot-arena" if seed == FIRST_SEED else f"shrewbot-arena@{seed}"
 
 
-def variants(loops, truth, far_gap: int, rng) -> dict[str, list]:
+def turn_direction(lp, truth, centre) -> np.ndarray:
+    """The turn of pose ``k`` about the world point ``centre``, as a direction of ``z`` (in
+    ``j``'s frame: ``d z / d alpha``, the heading in radians)."""
+    from tslam import geometry
+
+    t = geometry.ominus(truth[lp.k], truth[lp.j])
+    c_j = geometry.transform_points(geometry.ominus(np.zeros(3), truth[lp.j]), centre[None])[0]
+    r = t[:2] - c_j
+    return np.array([-r[1], r[0], 1.0])
+
+
+def turn_share(loops, truth, centre, radius: float) -> float:
+    """Share of the loops' squared error (heading scaled by ``radius``) along the turn."""
+    from tslam import geometry
+
+    w = np.diag([1.0, 1.0, radius**2])
+    total = along = 0.0
+    for lp in loops:
+        t = geometry.ominus(truth[lp.k], truth[lp.j])
+        e = np.r_[lp.z[:2] - t[:2], geometry.wrap_angle(lp.z[2] - t[2])]
+        v = turn_direction(lp, truth, centre)
+        total += e @ w @ e
+        along += (e @ w @ v) ** 2 / (v @ w @ v)
+    return along / total if total > 0 else float("nan")
+
+
+def variants(loops, truth, far_gap: int, rng, centre=None) -> dict[str, list]:
     """The loop lists to re-solve with, by variant name (module doc)."""
     from tslam import geometry
 
@@ -86,6 +128,32 @@ def variants(loops, truth, far_gap: int, rng) -> dict[str, list]:
         d = d - (d @ u) * u
         return np.array([t[0] + d[0], t[1] + d[1], lp.z[2]])
 
+    def unit_along(lp):
+        t = true_z(lp)
+        return t[:2] / max(np.hypot(*t[:2]), 1e-12)
+
+    def drop_along(lp, z):
+        """``lp`` with ``z`` and no information along ``j -> k`` (the residual is in k's frame:
+        the direction is rotated by ``-z_theta`` into it)."""
+        u = unit_along(lp)
+        c, s = np.cos(z[2]), np.sin(z[2])
+        u_k = np.array([c * u[0] + s * u[1], -s * u[0] + c * u[1]])
+        cov = np.linalg.inv(lp.information)
+        cov[:2, :2] += np.outer(u_k, u_k)
+        return dataclasses.replace(lp, z=z, information=np.linalg.inv(cov))
+
+    def drop_turn(lp):
+        """``lp`` without information along the turn about ``centre`` (in k's frame)."""
+        v = turn_direction(lp, truth, centre)
+        c, s = np.cos(lp.z[2]), np.sin(lp.z[2])
+        v_k = np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]])
+        cov = np.linalg.inv(lp.information) + np.outer(v_k, v_k)
+        return dataclasses.replace(lp, information=np.linalg.inv(cov))
+
+    def true_across(lp):
+        t, u = true_z(lp), unit_along(lp)
+        return np.r_[t[:2] + ((lp.z[:2] - t[:2]) @ u) * u, t[2]]
+
     def error_m(lp):
         return float(np.hypot(*(lp.z[:2] - true_z(lp)[:2])))
 
@@ -97,6 +165,12 @@ def variants(loops, truth, far_gap: int, rng) -> dict[str, list]:
         "true_translation": with_z(lambda lp: np.r_[true_z(lp)[:2], lp.z[2]]),
         "true_heading": with_z(lambda lp: np.r_[lp.z[:2], true_z(lp)[2]]),
         "along_removed": with_z(along_removed),
+        "along_dropped": [drop_along(lp, lp.z) for lp in loops],
+        "along_dropped_true_heading": [
+            drop_along(lp, np.r_[lp.z[:2], true_z(lp)[2]]) for lp in loops
+        ],
+        "along_dropped_true_heading_across": [drop_along(lp, true_across(lp)) for lp in loops],
+        "turn_dropped": [drop_turn(lp) for lp in loops] if centre is not None else [],
         "good_only": [lp for lp in loops if error_m(lp) < 0.1],
         "far_dropped": [lp for lp in loops if lp.k - lp.j < far_gap],
     }
@@ -160,6 +234,11 @@ def loop_errors(loops, truth) -> dict:
             "distance_median_m": float(np.median(dist)),
             "along_median_m": float(np.median(along)),
             "ratio_median": float(np.median(np.hypot(z[:, 0], z[:, 1]) / dist)),
+            # least-squares slope of the along error on the true distance, and their correlation
+            "along_slope": float(np.polyfit(dist, along, 1)[0]) if len(sel) > 2 else None,
+            "along_distance_correlation": (
+                float(np.corrcoef(dist, along)[0, 1]) if len(sel) > 2 else None
+            ),
             "heading_error_median_rad": float(
                 np.median(np.abs(geometry.wrap_angle(z[:, 2] - t[:, 2])))
             ),
@@ -185,7 +264,12 @@ def one(seed: int) -> dict:
         m = metrics.evaluate(src.t, poses, (src.t, truth), (src.t, src.input_poses))
         return float(m["omega"])
 
-    lists = variants(added, truth, backend.s.far_gap, np.random.default_rng(seed))
+    from tslam.robot.arena import Circle
+
+    wall = src.context.arena.wall
+    wall = wall if isinstance(wall, Circle) else None  # a polygonal wall: no turn variant
+    centre = None if wall is None else np.asarray(wall.center, float)
+    lists = variants(added, truth, backend.s.far_gap, np.random.default_rng(seed), centre)
     s = backend.s
     obstacle = obstacle_loops(
         steps, truth, src.context.arena, s.keyframe_interval, s.submap_steps, s.far_gap
@@ -202,6 +286,9 @@ def one(seed: int) -> dict:
         row["omega"][name] = omega(poses)
         row["loops_used"][name] = len(lists[name])
     row["loop_errors"] = loop_errors(added, truth)
+    row["turn_share"] = (
+        float("nan") if wall is None else turn_share(added, truth, centre, float(wall.radius))
+    )
     return row
 
 
@@ -231,13 +318,19 @@ def main(argv=None) -> dict:
         per_log = " ".join(f"{r['omega'][name]:.2f}" for r in rows)
         print(f"  {name:26s} {per_log}   median {summary[name]['median']:.3f}"
               f"  max {summary[name]['max']:.2f}")  # fmt: skip
+    shares = [r["turn_share"] for r in rows]
+    print(f"share of the added loops' squared error along the turn about the wall's centre: "
+          f"median {np.median(shares):.2f} ({min(shares):.2f} to {max(shares):.2f})")  # fmt: skip
     for gap in ("12-39", "40-199", "200+"):
         ratios = [r["loop_errors"][gap].get("ratio_median") for r in rows]
         ratios = [x for x in ratios if x is not None]
         n = sum(r["loop_errors"][gap]["n"] for r in rows)
+        slopes = [r["loop_errors"][gap].get("along_slope") for r in rows]
+        slopes = [x for x in slopes if x is not None]
         if ratios:
             print(f"loops {gap} whisks apart: {n} in all, distance ratio median over logs "
-                  f"{np.median(ratios):.2f}")  # fmt: skip
+                  f"{np.median(ratios):.2f}, along error per metre of distance (median over "
+                  f"logs) {np.median(slopes) if slopes else float('nan'):+.2f}")  # fmt: skip
     out = {"what": __doc__.split("\n")[0], "logs": rows, "summary": summary}
     from tslam.report import write_json
 
