@@ -113,6 +113,9 @@ def main(argv=None) -> dict:
     todo = [j for j in jobs if key(*j) not in done]
     print(f"{len(jobs)} runs, {len(jobs) - len(todo)} already in {a.store}")
     a.store.parent.mkdir(parents=True, exist_ok=True)
+    if a.store.exists() and a.store.stat().st_size and not a.store.read_bytes().endswith(b"\n"):
+        with a.store.open("a") as store:  # a line cut by an interruption: start a fresh one
+            store.write("\n")
     # the largest counts first, so the two processes finish together
     todo.sort(key=lambda j: -j[0])
     with ProcessPoolExecutor(max_workers=a.jobs) as pool, a.store.open("a") as store:
