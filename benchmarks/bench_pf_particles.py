@@ -14,7 +14,9 @@ excursions are in its posterior, not a shortage of particles.
 
 Every finished run is appended to ``benchmarks/results/bench_pf_particles.runs.jsonl`` at
 once, keyed by particle count, seed and settings; a run that is interrupted resumes without
-redoing them. Writes the summary to ``benchmarks/results/bench_pf_particles.json``.
+redoing them. Writes the summary to ``benchmarks/results/bench_pf_particles.json`` and a figure
+(each run's largest error and the filter's consistency by particle count) to
+``benchmarks/results/bench_pf_particles.png``.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ sys.path.insert(0, str(HERE))
 RESULTS = HERE / "results"
 STORE = RESULTS / "bench_pf_particles.runs.jsonl"
 OUT = RESULTS / "bench_pf_particles.json"
+FIGURE = RESULTS / "bench_pf_particles.png"
 PARTICLES = (100, 300, 1000, 3000)
 LOST_M = 0.3
 
@@ -94,6 +97,40 @@ def summarise(rows: list[dict]) -> dict:
     }
 
 
+def figure(out: dict, path: Path) -> Path:
+    """Left: each run's largest unaligned error by particle count, against the 0.3 m line;
+    right: the share of whisks with the truth outside the filter's own 99.9 % region."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    counts = sorted(int(n) for n in out["by_particles"])
+    fig, (a, b) = plt.subplots(1, 2, figsize=(9.0, 3.6), constrained_layout=True)
+    rng = np.random.default_rng(0)  # horizontal jitter of the dots only
+    for n in counts:
+        rows = out["by_particles"][str(n)]["rows"]
+        big = np.array([r["max_unaligned_error_m"] for r in rows])
+        x = n * np.exp(rng.uniform(-0.08, 0.08, len(big)))
+        over = big >= LOST_M
+        a.scatter(x[~over], big[~over], s=14, color="0.3")
+        a.scatter(x[over], big[over], s=14, color="tab:red")
+        outside = np.array([r["nees_outside_999"] for r in rows]) * 100
+        b.scatter(x, outside, s=14, color="0.3")
+    a.axhline(LOST_M, color="tab:red", lw=1, ls="--", label="0.3 m")
+    a.set(xscale="log", xlabel="particles N_P", ylabel="largest unaligned error per run [m]")
+    a.set_xticks(counts, [str(n) for n in counts])
+    a.legend(loc="upper right", frameon=False)
+    b.axhline(0.1, color="tab:green", lw=1, ls="--", label="0.1 % (consistent)")
+    b.set(xscale="log", xlabel="particles N_P", ylabel="whisks outside its 99.9 % region [%]")
+    b.set_xticks(counts, [str(n) for n in counts])
+    b.legend(loc="upper right", frameon=False)
+    fig.suptitle(f"localisation, shaft model, default log, {len(rows)} filter seeds per count")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def main(argv=None) -> dict:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -106,6 +143,7 @@ def main(argv=None) -> dict:
     p.add_argument("--jobs", type=int, default=2, help="runs in parallel processes")
     p.add_argument("--store", type=Path, default=STORE)
     p.add_argument("--out", type=Path, default=OUT)
+    p.add_argument("--figure", type=Path, default=FIGURE, help="the figure's path")
     a = p.parse_args(argv)
     settings = SELECTED["localisation_shaft"]
     done = load_store(a.store)
@@ -148,6 +186,8 @@ def main(argv=None) -> dict:
 
     write_json(a.out, out)
     print(f"wrote {a.out}")
+    if a.figure is not None:
+        print(f"wrote {figure(out, a.figure)}")
     return out
 
 
