@@ -13,8 +13,8 @@ consistent filter). If the filter is consistent at a count and still goes over 0
 excursions are in its posterior, not a shortage of particles.
 
 Every finished run is appended to ``benchmarks/results/bench_pf_particles.runs.jsonl`` at
-once, keyed by particle count, seed and settings; a run that is interrupted resumes without
-redoing them. Writes the summary to ``benchmarks/results/bench_pf_particles.json`` and a figure
+once, keyed by particle count, seed, settings and tslam's code version; a run that is
+interrupted resumes without redoing them, and runs made by other code are redone. Writes the summary to ``benchmarks/results/bench_pf_particles.json`` and a figure
 (each run's largest error and the filter's consistency by particle count) to
 ``benchmarks/results/bench_pf_particles.png``.
 """
@@ -39,7 +39,12 @@ LOST_M = 0.3
 
 
 def key(n: int, seed: int, settings: dict) -> str:
-    return json.dumps({"n_particles": n, "seed": seed, "settings": settings}, sort_keys=True)
+    """A run's key in the store: its particle count, seed, settings and tslam's code version
+    (``tslam.run.code_fingerprint``), so that runs of other code are never reused."""
+    from tslam.run import code_fingerprint
+
+    run_key = {"n_particles": n, "seed": seed, "settings": settings, "code": code_fingerprint()}
+    return json.dumps(run_key, sort_keys=True)
 
 
 def one(job) -> dict:
