@@ -155,3 +155,37 @@ def test_the_code_fingerprint_follows_the_sources_and_not_the_file_order(tmp_pat
     own = code_fingerprint(Path(tslam.__file__).parent)
     assert versions()["tslam_code"] == code_fingerprint() == own
     assert len(own) == 16 and int(own, 16) >= 0
+
+
+def test_an_outside_back_end_is_fingerprinted_by_its_file_as_first_run(
+    tmp_path, monkeypatch, short_log
+):
+    """``method_fingerprint``: None inside tslam; for ``module:Class`` from elsewhere the
+    SHA-256 of its file, fixed at the first call in a process (the code it then runs), while
+    ``fresh`` follows the file; a run records it in ``versions.method_code``."""
+    import hashlib
+    import sys
+
+    from tslam.run import method_fingerprint
+
+    assert method_fingerprint("pf") is None
+    assert method_fingerprint("tslam.backends.dead_reckoning:DeadReckoning") is None
+    source = tmp_path / "outside_backend_fp.py"
+    source.write_text(
+        "import numpy as np\nfrom tslam.geometry import compose\n\n\nclass Walk:\n"
+        "    def __init__(self, context, rng):\n"
+        "        self.pose = np.array(context.initial_pose, float)\n\n"
+        "    def step(self, step):\n"
+        "        self.pose = compose(self.pose, step.odometry)\n        return self.pose\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "outside_backend_fp", raising=False)
+    name = "outside_backend_fp:Walk"
+    first = method_fingerprint(name)
+    assert first == hashlib.sha256(source.read_bytes()).hexdigest()[:16]
+    res = run(short_log, name, {}, 1.0, max_steps=20)
+    assert res.versions["method_code"] == first
+    assert run(short_log, "dead-reckoning", {}, 1.0, max_steps=20).versions["method_code"] is None
+    source.write_text(source.read_text() + "# edited\n")
+    assert method_fingerprint(name) == first  # this process still runs the code it imported
+    assert method_fingerprint(name, fresh=True) not in (None, first)

@@ -350,10 +350,10 @@ def test_a_sweep_resumed_under_other_code_refuses_then_redoes_or_keeps_those_run
     del records[9]["result"]["versions"]["tslam_code"]
     store.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in records))
     changed = sorted(records[i]["run_id"] for i in (0, 5, 9))
-    assert sorted(sweep.stale_runs(sweep.read_store(out), code_fingerprint())) == changed
+    assert sorted(sweep.stale_runs(sweep.read_store(out))) == changed
     before = store.read_bytes()
 
-    with pytest.raises(UsageError, match=f"3 of its {n} stored runs were made by other tslam"):
+    with pytest.raises(UsageError, match=f"3 of its {n} stored runs were made by other code"):
         sweep.run_sweep(s, client=env["client"])
     argv = ["bench", "--log", env["log"], "--methods", "dead-reckoning,sweep_helpers:Noisy",
             "--grid", "noise_level=0.5,1.0", "--grid", "jitter=0.0,0.02", "--realisations", "3",
@@ -366,15 +366,42 @@ def test_a_sweep_resumed_under_other_code_refuses_then_redoes_or_keeps_those_run
     assert (kept.n_skipped, kept.n_ok, kept.n_stale) == (n, 0, 3)
     with caplog.at_level(logging.WARNING, logger="tslam.report.tables"):
         tables.sweep_table(out)
-    assert "made by 4 versions of the tslam code" in caplog.text  # ours, two others, none
+    # dead reckoning: ours and one other; Noisy: ours, one other and none
+    assert "dead-reckoning, sweep_helpers:Noisy were made by 2 / 3 versions" in caplog.text
     caplog.clear()
     redone = sweep.run_sweep(s, client=env["client"], stale="redo")
     assert (redone.n_skipped, redone.n_ok, redone.n_stale) == (n - 3, 3, 3)
     lines = store.read_text().splitlines()
     assert len(lines) == n + 3 and lines[:n] == before.decode().splitlines()
     assert sorted(json.loads(line)["run_id"] for line in lines[n:]) == changed
-    assert sweep.stale_runs(sweep.read_store(out), code_fingerprint()) == []
+    assert sweep.stale_runs(sweep.read_store(out)) == []
     assert tables.sweep_table(out, fmt="csv", timing=False) == table
-    assert "versions of the tslam code" not in caplog.text
+    assert "versions of the code" not in caplog.text
     again = sweep.run_sweep(s, client=env["client"])
     assert (again.n_skipped, again.n_ok, again.n_stale) == (n, 0, 0)
+
+
+def test_editing_an_outside_back_ends_file_makes_only_its_runs_stale(env, tmp_path):
+    """The runs of ``sweep_helpers:Noisy`` carry a digest of its file: after the file changes,
+    resuming refuses and names that method, ``keep`` keeps its 12 runs, the dead-reckoning runs
+    are never stale, and with the file as it was nothing is stale again."""
+    out = tmp_path / "s"
+    s = spec(env, out)
+    assert sweep.run_sweep(s, client=env["client"]).n_ok == 14
+    noisy = sorted(r["run_id"] for r in sweep.read_store(out) if r["method"] != "dead-reckoning")
+    assert len(noisy) == 12
+    assert sweep.stale_runs(sweep.read_store(out)) == []
+    helpers = env["root"] / "sweep_helpers.py"
+    text = helpers.read_text()
+    store = (out / sweep.STORE_FILE).read_bytes()
+    try:
+        helpers.write_text(text + "\n# an edit that a new process would run\n")
+        assert sorted(sweep.stale_runs(sweep.read_store(out))) == noisy
+        with pytest.raises(UsageError, match="12 of its 14 stored runs .* sweep_helpers:Noisy"):
+            sweep.run_sweep(s, client=env["client"])
+        assert (out / sweep.STORE_FILE).read_bytes() == store
+        kept = sweep.run_sweep(s, client=env["client"], stale="keep")
+        assert (kept.n_skipped, kept.n_ok, kept.n_stale) == (14, 0, 12)
+    finally:
+        helpers.write_text(text)
+    assert sweep.stale_runs(sweep.read_store(out)) == []

@@ -221,7 +221,8 @@ def _add_bench(sub):
         "--stale",
         choices=["error", "redo", "keep"],
         default="error",
-        help="stored runs made by other tslam code: refuse to resume (default), run them "
+        help="stored runs made by other code (tslam's, or an outside back-end's file): refuse "
+        "to resume (default), run them "
         "again, or keep them",
     )
     p.add_argument("--quiet", action="store_true")

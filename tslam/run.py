@@ -4,8 +4,9 @@ The pipeline owns everything around the back-end: it opens the log, builds the b
 validated settings and a generator seeded from ``seed``, feeds it every step while timing each
 one, computes the metrics of the online and (where there is one) the smoothed estimate, and
 records the versions of tslam and its main dependencies, and a fingerprint of tslam's own
-source (:func:`code_fingerprint`: a sweep resumed after the code changed tells its runs apart
-by it). A result is saved as one folder:
+source (:func:`code_fingerprint`; for a back-end from outside tslam also of the file that
+defines it, :func:`method_fingerprint`: a sweep resumed after the code changed tells its runs
+apart by them). A result is saved as one folder:
 
 - ``result.json``: method, seed, log, noise level, settings, metrics, metrics_smoothed, timing,
   peak_rss_mb, versions, diagnostics, the odometry model;
@@ -60,6 +61,39 @@ def code_fingerprint(root: str | Path | None = None) -> str:
 # taken when this module is imported, so that it describes the code this process runs even if
 # the files change afterwards
 _OWN_FINGERPRINT = code_fingerprint(Path(__file__).resolve().parent)
+
+
+_METHOD_CODE: dict[str, str | None] = {}
+
+
+def method_fingerprint(method: str, fresh: bool = False) -> str | None:
+    """A digest (16 hex digits) of the source file that defines the back-end ``method`` when it
+    comes from outside tslam (``package.module:Class``); None for one inside tslam, which
+    :func:`code_fingerprint` covers, or one without a source file. The file alone counts, not
+    what it imports.
+
+    The digest is taken the first time this process asks for it (right after the module is
+    imported to run it), so that it describes the code the process runs even if the file
+    changes afterwards; ``fresh=True`` reads the file as it is now, i.e. what a new process
+    would run."""
+    if not fresh and method in _METHOD_CODE:
+        return _METHOD_CODE[method]
+    import inspect
+
+    from tslam.backends.base import resolve_backend
+
+    try:
+        source = inspect.getsourcefile(resolve_backend(method))
+    except TypeError:  # a class without a Python source file
+        source = None
+    digest = None
+    if source is not None:
+        path = Path(source).resolve()
+        if not path.is_relative_to(Path(__file__).resolve().parent):
+            digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    if not fresh:
+        _METHOD_CODE[method] = digest
+    return digest
 
 
 def versions() -> dict:
@@ -284,7 +318,7 @@ def run(
         metrics=online,
         timing=timing,
         peak_rss_mb=peak_rss_mb(),
-        versions=versions(),
+        versions={**versions(), "method_code": method_fingerprint(method)},
         poses_smoothed=None if smoothed is None else np.asarray(smoothed, float),
         metrics_smoothed=None if smoothed is None else score(np.asarray(smoothed, float)),
         ground_truth=src.ground_truth,

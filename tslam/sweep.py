@@ -28,7 +28,9 @@ no random numbers) runs realisation 0 only: its other realisations would repeat 
 Resume: running the same spec into the same folder skips every run already in the store; a
 half-written last line (a sweep killed while writing) is dropped first. Each run's result
 carries the fingerprint of the tslam code that made it (``versions.tslam_code``,
-:func:`tslam.run.code_fingerprint`). If stored runs were made by other code, resuming refuses
+:func:`tslam.run.code_fingerprint`) and, for a back-end from outside tslam, of the file that
+defines it (``versions.method_code``, :func:`tslam.run.method_fingerprint`; what that file
+imports is not covered). If stored runs were made by other code, resuming refuses
 (``stale="error"``) unless told to run them again (``"redo"``: the new records supersede the old,
 which stay in the store file) or to keep them (``"keep"``), so that one table never mixes
 code versions unawares.
@@ -125,7 +127,7 @@ class SweepOutcome:
     wall_s: float
     n_workers: int
     failed: list = field(default_factory=list)  # run ids
-    n_stale: int = 0  # stored runs made by other tslam code (redone or kept, per ``stale``)
+    n_stale: int = 0  # stored runs made by other code (redone or kept, per ``stale``)
 
     def __str__(self) -> str:
         text = (
@@ -135,7 +137,7 @@ class SweepOutcome:
             f"tables: tslam table {self.out}"
         )
         if self.n_stale:
-            text += f"\n{self.n_stale} stored run(s) had been made by other tslam code"
+            text += f"\n{self.n_stale} stored run(s) had been made by other code"
         if self.failed:
             text += f"\nfailed runs: {', '.join(self.failed[:10])}" + (
                 " ..." if len(self.failed) > 10 else ""
@@ -590,7 +592,7 @@ def run_sweep(
     (default: the machine's cores) with one thread each is started and closed afterwards.
     ``retry_failed`` runs again the runs whose record is a failure. ``on_record`` is called in
     the client with each record once it is in the store. ``unavailable``: see :func:`expand`.
-    ``stale``: what to do with stored runs that other tslam code made (module docstring):
+    ``stale``: what to do with stored runs that other code made (module docstring):
     ``"error"`` (a :class:`UsageError` before anything runs), ``"redo"`` or ``"keep"``.
     Logs must be readable by the workers (named simulated datasets are made on first use, here
     first, so workers never race to).
@@ -626,38 +628,52 @@ def _locked(out: Path):
 
 
 def record_code(record: dict) -> str | None:
-    """The fingerprint of the tslam code that made a stored run's result (None: a failed run,
-    or one made before results carried it)."""
-    return ((record.get("result") or {}).get("versions") or {}).get("tslam_code")
+    """The fingerprint of the code that made a stored run's result: tslam's, and for a
+    back-end from outside tslam ``+`` that of its source file (None: a failed run, or one made
+    before results carried it)."""
+    v = (record.get("result") or {}).get("versions") or {}
+    code, method_code = v.get("tslam_code"), v.get("method_code")
+    return code if code is None or method_code is None else f"{code}+{method_code}"
 
 
-def stale_runs(records: Iterable[dict], code: str) -> list[str]:
-    """The run ids of successful ``records`` whose result was made by tslam code other than
-    ``code`` (or that carry no fingerprint: made before there was one)."""
-    return [r["run_id"] for r in records if r.get("status") == "ok" and record_code(r) != code]
+def current_code(method: str) -> str:
+    """What :func:`record_code` gives for a run of ``method`` made now, by a fresh process."""
+    from tslam.run import code_fingerprint, method_fingerprint
+
+    method_code = method_fingerprint(method, fresh=True)
+    return code_fingerprint() if method_code is None else f"{code_fingerprint()}+{method_code}"
+
+
+def stale_runs(records: Iterable[dict], code: str | None = None) -> list[str]:
+    """The run ids of successful ``records`` whose result was made by other code than a run
+    made now would be (:func:`current_code` of each record's method), or than ``code`` if
+    given; records that carry no fingerprint (made before there was one) are stale too."""
+    records = [r for r in records if r.get("status") == "ok"]
+    if code is None:
+        now = {m: current_code(m) for m in {r.get("method") for r in records}}
+        return [r["run_id"] for r in records if record_code(r) != now[r.get("method")]]
+    return [r["run_id"] for r in records if record_code(r) != code]
 
 
 def _run_tasks(
     out: Path, tasks, scheduler, n_workers, progress, client, retry_failed, on_record, stale
 ) -> SweepOutcome:
-    from tslam.run import code_fingerprint
-
     done = {r["run_id"]: r for r in read_store(out, repair=True)}
     known = {t.run_id for t in tasks}
     stray = sorted(set(done) - known)
     if stray:
         log.warning("%s: %d records in the store are not runs of this spec", out, len(stray))
-    code = code_fingerprint()
-    old = stale_runs((r for rid, r in done.items() if rid in known), code)
+    old = stale_runs(r for rid, r in done.items() if rid in known)
     if old and stale == "error":
+        methods = sorted({done[rid].get("method") for rid in old})
         raise UsageError(
-            f"{out}: {len(old)} of its {len(done)} stored runs were made by other tslam code "
-            f"than this ({code}); run again with --stale redo (stale='redo') to make them anew "
-            "with this code (the old records stay in the store file), or --stale keep to use "
-            "them as they are"
+            f"{out}: {len(old)} of its {len(done)} stored runs were made by other code than "
+            f"this (tslam's, or the back-end's own file; methods {', '.join(methods)}); run "
+            "again with --stale redo (stale='redo') to make them anew with this code (the old "
+            "records stay in the store file), or --stale keep to use them as they are"
         )
     if old:
-        log.warning("%s: %d stored runs were made by other tslam code: %s", out, len(old),
+        log.warning("%s: %d stored runs were made by other code: %s", out, len(old),
                     "running them again" if stale == "redo" else "kept as they are")  # fmt: skip
     skip = {rid for rid, r in done.items() if not (retry_failed and r.get("status") != "ok")}
     if stale == "redo":

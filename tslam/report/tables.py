@@ -110,13 +110,18 @@ def run_rows(folder: str | Path) -> list[dict]:
 
     rows = []
     records = sweep.read_store(folder)
-    codes = {sweep.record_code(r) for r in records if r.get("status") == "ok"}
-    if len(codes) > 1:
+    codes: dict[str, set] = {}  # per method: one back-end's runs by one code, or mixed?
+    for r in records:
+        if r.get("status") == "ok":
+            codes.setdefault(r.get("method"), set()).add(sweep.record_code(r))
+    mixed = {m: len(c) for m, c in codes.items() if len(c) > 1}
+    if mixed:
         logging.getLogger(__name__).warning(
-            "%s: its runs were made by %d versions of the tslam code (tslam bench --stale "
+            "%s: the runs of %s were made by %s versions of the code (tslam bench --stale "
             "redo makes them all with this one)",
             folder,
-            len(codes),
+            ", ".join(sorted(map(str, mixed))),
+            " / ".join(str(mixed[m]) for m in sorted(mixed, key=str)),
         )
     for rec in records:
         res = rec.get("result") or {}
