@@ -120,11 +120,14 @@ def run_pair(log, lam, steps, **settings):
     ],
 )
 def test_fast_filter_agrees_with_reference(short_log, settings):
-    n_resampled = 0
+    n_resampled, spread = 0, 0.0
     for k, fast, ref, pf, pr in run_pair(short_log, 1.0, 40, **SMALL, **settings):
         np.testing.assert_allclose(fast.poses, ref.poses, atol=1e-12, err_msg=f"step {k}")
         np.testing.assert_allclose(pf, pr, atol=1e-12)
         np.testing.assert_allclose(fast.last_weights, ref.last_weights, rtol=1e-9, atol=1e-300)
+        # the cloud's second moment about the output, which the harness records as its NEES
+        np.testing.assert_allclose(fast.covariance(), ref.covariance(), rtol=1e-9, atol=1e-15)
+        spread = max(spread, float(np.trace(ref.covariance())))
         if ref.last_indexes is None:
             assert fast.last_indexes is None
         else:
@@ -135,7 +138,7 @@ def test_fast_filter_agrees_with_reference(short_log, settings):
             for i in range(fast.n):
                 np.testing.assert_array_equal(fast.grids.dense(i), ref.maps[i], f"step {k} map {i}")
             fast.grids.check()
-    assert n_resampled > 0
+    assert n_resampled > 0 and spread > 0
     np.testing.assert_array_equal(fast.map().probability, ref.map().probability)
     # The smoothed output: the final best particle's ancestry (fast: backtracked through the
     # stored resampling indexes) against its whole path (reference: copied at each resampling).

@@ -204,6 +204,7 @@ class ReferenceParticleFilter:
         self._started = False
         self.last_weights: np.ndarray | None = None  # for tests: the normalised weights
         self.last_indexes: np.ndarray | None = None  # for tests: the resampling indexes
+        self._spread: tuple | None = None  # (weighed poses, weights, output) for covariance()
 
     def step(self, step: Step) -> np.ndarray:
         s, m = self.settings, self.model
@@ -273,6 +274,7 @@ class ReferenceParticleFilter:
         pose = self.poses[self.best].copy()
         if s.output == "mean" and self.n > 1:
             pose = mean_pose
+        self._spread = (weighed, w, pose.copy()) if self.n > 1 else None
 
         if s.mode != "localisation":
             directions = None
@@ -286,6 +288,20 @@ class ReferenceParticleFilter:
         if self.last_indexes is not None and s.regularise_bandwidth > 0:
             self._regularise(weighed, w)
         return pose
+
+    def covariance(self) -> np.ndarray:
+        """The output's uncertainty after the last step, one particle at a time: the sum of
+        ``w_i d_i d_i^T`` over the cloud as weighed (before resampling), ``d_i`` its pose minus
+        the output pose with the heading wrapped; zero for one particle."""
+        cov = np.zeros((3, 3))
+        if self._spread is None:
+            return cov
+        poses, w, pose = self._spread
+        for i in range(len(poses)):
+            d = poses[i] - pose
+            d[2] = geometry.wrap_angle(d[2])
+            cov += w[i] * np.outer(d, d)
+        return cov
 
     def _regularise(self, weighed: np.ndarray, w: np.ndarray) -> None:
         """Step 6, one particle at a time: shrink towards the weighed cloud's mean by
