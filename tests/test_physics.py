@@ -327,3 +327,17 @@ def test_bad_files_are_rejected_with_what_is_wrong(tmp_path):
     arr.write_text(json.dumps({"name": "w", "whiskers": [{"base_m": [0, 0, 0]}]}))
     with pytest.raises(FormatError, match=r"whiskers\[0\].rest_yaw_deg is missing"):
         load_array(arr)
+    # arenas and arrays are read by one helper: the same errors name the file, the line, or
+    # what is packaged
+    arr.write_text('{"name": "w",\n\n "whiskers": [,]}')
+    with pytest.raises(FormatError, match=r"w\.json:3: not valid JSON"):
+        load_array(arr)
+    with pytest.raises(TslamError, match=r"unknown whisker array 'moon' \(packaged: .*shrewbot"):
+        load_array("moon")
+    with pytest.raises(TslamError, match=r"unknown arena 'moon' \(packaged: .*square-arena"):
+        load_arena("moon")
+    (tmp_path / "folder.json").mkdir()
+    with pytest.raises(TslamError, match="cannot read whisker array .*folder.json"):
+        load_array(tmp_path / "folder.json")
+    with pytest.raises(TslamError, match="cannot read arena .*folder.json"):
+        load_arena(tmp_path / "folder.json")

@@ -24,14 +24,12 @@ All geometric queries are exact (no raster) and vectorised over arrays of segmen
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
-from importlib import resources
-from pathlib import Path
 
 import numpy as np
 
 from tslam.errors import FormatError, TslamError
+from tslam.robot import datafile
 
 _NO_HIT = np.inf
 
@@ -447,26 +445,9 @@ def load_arena(name_or_path) -> Arena:
     arena JSON file by path, or an :class:`Arena` (returned as is)."""
     if isinstance(name_or_path, Arena):
         return name_or_path
-    path = Path(name_or_path)
-    if path.suffix != ".json" and not path.exists():
-        ref = resources.files("tslam") / "data" / "arenas" / f"{name_or_path}.json"
-        if not ref.is_file():
-            raise TslamError(
-                f"unknown arena {str(name_or_path)!r} (packaged: {', '.join(packaged_arenas())})"
-            )
-        text, source = ref.read_text(), f"{name_or_path}.json"
-    else:
-        try:
-            text, source = path.read_text(), str(path)
-        except OSError as exc:
-            raise TslamError(f"cannot read arena {path}: {exc.strerror}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise FormatError(source, f"not valid JSON ({exc.msg})", line=exc.lineno) from None
+    data, source = datafile.read_json(name_or_path, "arenas", "arena")
     return Arena.from_dict(data, source)
 
 
 def packaged_arenas() -> list[str]:
-    folder = resources.files("tslam") / "data" / "arenas"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".json"))
+    return datafile.packaged("arenas")

@@ -16,14 +16,13 @@ projection has length ``length[i] * cos(elevation[i])``.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from tslam.errors import FormatError, TslamError
+from tslam.robot import datafile
 
 
 @dataclass(frozen=True)
@@ -137,27 +136,9 @@ class WhiskerArray:
 
 def load_array(name_or_path: str | Path) -> WhiskerArray:
     """A packaged array by name (``shrewbot``, ``whiskeye``) or an array JSON file by path."""
-    path = Path(name_or_path)
-    if path.suffix != ".json" and not path.exists():
-        ref = resources.files("tslam") / "data" / "arrays" / f"{name_or_path}.json"
-        if not ref.is_file():
-            raise TslamError(
-                f"unknown whisker array {str(name_or_path)!r} "
-                f"(packaged: {', '.join(packaged_arrays())})"
-            )
-        text, source = ref.read_text(), f"{name_or_path}.json"
-    else:
-        try:
-            text, source = path.read_text(), str(path)
-        except OSError as exc:
-            raise TslamError(f"cannot read whisker array {path}: {exc.strerror}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise FormatError(source, f"not valid JSON ({exc.msg})", line=exc.lineno) from None
+    data, source = datafile.read_json(name_or_path, "arrays", "whisker array")
     return WhiskerArray.from_dict(data, source)
 
 
 def packaged_arrays() -> list[str]:
-    folder = resources.files("tslam") / "data" / "arrays"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".json"))
+    return datafile.packaged("arrays")
