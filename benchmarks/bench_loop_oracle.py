@@ -121,34 +121,32 @@ def variants(loops, truth, far_gap: int, rng, centre=None) -> dict[str, list]:
         e = rng.multivariate_normal(np.zeros(3), np.linalg.inv(lp.information))
         return geometry.compose(true_z(lp), e)  # the factor's residual is in k's frame
 
-    def along_removed(lp):
-        t = true_z(lp)
-        u = t[:2] / max(np.hypot(*t[:2]), 1e-12)
-        d = lp.z[:2] - t[:2]
-        d = d - (d @ u) * u
-        return np.array([t[0] + d[0], t[1] + d[1], lp.z[2]])
-
     def unit_along(lp):
         t = true_z(lp)
         return t[:2] / max(np.hypot(*t[:2]), 1e-12)
 
-    def drop_along(lp, z):
-        """``lp`` with ``z`` and no information along ``j -> k`` (the residual is in k's frame:
-        the direction is rotated by ``-z_theta`` into it)."""
-        u = unit_along(lp)
-        c, s = np.cos(z[2]), np.sin(z[2])
-        u_k = np.array([c * u[0] + s * u[1], -s * u[0] + c * u[1]])
-        cov = np.linalg.inv(lp.information)
-        cov[:2, :2] += np.outer(u_k, u_k)
-        return dataclasses.replace(lp, z=z, information=np.linalg.inv(cov))
+    def along_removed(lp):
+        t, u = true_z(lp), unit_along(lp)
+        d = lp.z[:2] - t[:2]
+        d = d - (d @ u) * u
+        return np.array([t[0] + d[0], t[1] + d[1], lp.z[2]])
 
-    def drop_turn(lp):
-        """``lp`` without information along the turn about ``centre`` (in k's frame)."""
-        v = turn_direction(lp, truth, centre)
-        c, s = np.cos(lp.z[2]), np.sin(lp.z[2])
+    def without(lp, v, z):
+        """``lp`` with ``z`` and no information along ``v`` (a direction of ``z`` in j's frame,
+        ``(x, y, theta)``): 1 added to the variance along it. The factor's residual is in k's
+        frame, so the translation part is turned by ``-z_theta`` first."""
+        c, s = np.cos(z[2]), np.sin(z[2])
         v_k = np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]])
         cov = np.linalg.inv(lp.information) + np.outer(v_k, v_k)
-        return dataclasses.replace(lp, information=np.linalg.inv(cov))
+        return dataclasses.replace(lp, z=z, information=np.linalg.inv(cov))
+
+    def drop_along(lp, z):
+        """``lp`` with ``z`` and no information along ``j -> k``."""
+        return without(lp, np.r_[unit_along(lp), 0.0], z)
+
+    def drop_turn(lp):
+        """``lp`` without information along the turn about ``centre``."""
+        return without(lp, turn_direction(lp, truth, centre), lp.z)
 
     def true_across(lp):
         t, u = true_z(lp), unit_along(lp)

@@ -222,8 +222,7 @@ def _add_bench(sub):
         choices=["error", "redo", "keep"],
         default="error",
         help="stored runs made by other code (tslam's, or an outside back-end's file): refuse "
-        "to resume (default), run them "
-        "again, or keep them",
+        "to resume (default), run them again, or keep them",
     )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_bench)

@@ -627,32 +627,33 @@ def _locked(out: Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
+def _joined(code: str | None, method_code: str | None) -> str | None:
+    """tslam's fingerprint, with ``+`` the back-end file's where there is one."""
+    return code if code is None or method_code is None else f"{code}+{method_code}"
+
+
 def record_code(record: dict) -> str | None:
     """The fingerprint of the code that made a stored run's result: tslam's, and for a
     back-end from outside tslam ``+`` that of its source file (None: a failed run, or one made
     before results carried it)."""
     v = (record.get("result") or {}).get("versions") or {}
-    code, method_code = v.get("tslam_code"), v.get("method_code")
-    return code if code is None or method_code is None else f"{code}+{method_code}"
+    return _joined(v.get("tslam_code"), v.get("method_code"))
 
 
 def current_code(method: str) -> str:
     """What :func:`record_code` gives for a run of ``method`` made now, by a fresh process."""
     from tslam.run import code_fingerprint, method_fingerprint
 
-    method_code = method_fingerprint(method, fresh=True)
-    return code_fingerprint() if method_code is None else f"{code_fingerprint()}+{method_code}"
+    return _joined(code_fingerprint(), method_fingerprint(method, fresh=True))
 
 
-def stale_runs(records: Iterable[dict], code: str | None = None) -> list[str]:
-    """The run ids of successful ``records`` whose result was made by other code than a run
-    made now would be (:func:`current_code` of each record's method), or than ``code`` if
-    given; records that carry no fingerprint (made before there was one) are stale too."""
+def stale_runs(records: Iterable[dict]) -> list[str]:
+    """The run ids of successful ``records`` whose result was made by other code than a run of
+    its method made now would be (:func:`current_code`); records that carry no fingerprint
+    (made before there was one) are stale too."""
     records = [r for r in records if r.get("status") == "ok"]
-    if code is None:
-        now = {m: current_code(m) for m in {r.get("method") for r in records}}
-        return [r["run_id"] for r in records if record_code(r) != now[r.get("method")]]
-    return [r["run_id"] for r in records if record_code(r) != code]
+    now = {m: current_code(m) for m in {r.get("method") for r in records}}
+    return [r["run_id"] for r in records if record_code(r) != now[r.get("method")]]
 
 
 def _run_tasks(

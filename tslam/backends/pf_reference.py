@@ -180,6 +180,17 @@ def fuse(
     dense[...] = acc
 
 
+def second_moment(poses: np.ndarray, w: np.ndarray, about: np.ndarray) -> np.ndarray:
+    """``sum_i w_i d_i d_i^T`` ``(3, 3)`` one particle at a time, ``d_i = poses[i] - about`` with
+    the heading wrapped (the fast filter's ``spread_about``)."""
+    cov = np.zeros((3, 3))
+    for i in range(len(poses)):
+        d = poses[i] - about
+        d[2] = geometry.wrap_angle(d[2])
+        cov += w[i] * np.outer(d, d)
+    return cov
+
+
 class ReferenceParticleFilter:
     """The reference filter: whole maps per particle. Same interface as ``ParticleFilter``."""
 
@@ -274,7 +285,7 @@ class ReferenceParticleFilter:
         pose = self.poses[self.best].copy()
         if s.output == "mean" and self.n > 1:
             pose = mean_pose
-        self._spread = (weighed, w, pose.copy()) if self.n > 1 else None
+        self._spread = (weighed, w, pose) if self.n > 1 else None
 
         if s.mode != "localisation":
             directions = None
@@ -293,27 +304,16 @@ class ReferenceParticleFilter:
         """The output's uncertainty after the last step, one particle at a time: the sum of
         ``w_i d_i d_i^T`` over the cloud as weighed (before resampling), ``d_i`` its pose minus
         the output pose with the heading wrapped; zero for one particle."""
-        cov = np.zeros((3, 3))
         if self._spread is None:
-            return cov
-        poses, w, pose = self._spread
-        for i in range(len(poses)):
-            d = poses[i] - pose
-            d[2] = geometry.wrap_angle(d[2])
-            cov += w[i] * np.outer(d, d)
-        return cov
+            return np.zeros((3, 3))
+        return second_moment(*self._spread)
 
     def _regularise(self, weighed: np.ndarray, w: np.ndarray) -> None:
         """Step 6, one particle at a time: shrink towards the weighed cloud's mean by
         ``a = sqrt(1 - h^2)`` and add ``h`` times its covariance's symmetric root times ``z``."""
         h = self.settings.regularise_bandwidth
         mean = weighted_mean_pose(weighed, w)
-        cov = np.zeros((3, 3))
-        for i in range(len(weighed)):
-            d = weighed[i] - mean
-            d[2] = geometry.wrap_angle(d[2])
-            cov += w[i] * np.outer(d, d)
-        val, vec = np.linalg.eigh(cov)
+        val, vec = np.linalg.eigh(second_moment(weighed, w, mean))
         root = vec @ np.diag(np.sqrt(np.clip(val, 0.0, None))) @ vec.T
         z = self.rng.standard_normal((self.n, 3))
         a = math.sqrt(1.0 - h * h)
