@@ -13,19 +13,56 @@ VENV="${TSLAM_VENV:-.venv}"
 PY="${PYTHON:-python3}"
 
 as_root() { if [ "$(id -u)" = 0 ]; then "$@"; else sudo "$@"; fi; }
+
+# Another package manager (unattended-upgrades, a second apt) may hold the dpkg or apt lock:
+# wait for it, up to APT_LOCK_WAIT_S seconds, instead of failing.
+APT_LOCK_WAIT_S="${APT_LOCK_WAIT_S:-600}"
+apt_get() {
+    as_root env DEBIAN_FRONTEND=noninteractive apt-get -o "DPkg::Lock::Timeout=$APT_LOCK_WAIT_S" "$@"
+}
+
+# apt-get update takes the lists lock, which DPkg::Lock::Timeout does not cover: retry while
+# the failure is a held lock, fail at once on any other error.
+apt_update() {
+    local deadline=$((SECONDS + APT_LOCK_WAIT_S)) err said=0
+    while ! err=$(apt_get update -qq 2>&1 >/dev/null); do
+        if [[ "$err" != *"Could not get lock"* ]] || ((SECONDS >= deadline)); then
+            echo "$err" >&2
+            return 1
+        fi
+        if [ "$said" = 0 ]; then
+            echo "run.sh: waiting for another package manager to release the apt lists lock" >&2
+            said=1
+        fi
+        sleep 2
+    done
+}
+
 apt_updated=0
 apt_install() {
     command -v apt-get >/dev/null || { echo "run.sh: please install $* with your package manager" >&2; exit 1; }
-    if [ "$apt_updated" = 0 ]; then as_root apt-get update -qq; apt_updated=1; fi
-    DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq "$@" >/dev/null
+    if [ "$apt_updated" = 0 ]; then apt_update; apt_updated=1; fi
+    apt_get install -y -qq "$@" >/dev/null
 }
 
-setup() {
+# The linker cache is read whole before it is searched: `ldconfig -p | grep -q` under pipefail
+# reports a missing library whenever grep's early exit kills ldconfig with SIGPIPE.
+have_library() {
+    local cache
+    cache=$(ldconfig -p 2>/dev/null || /sbin/ldconfig -p 2>/dev/null || true)
+    [[ "$cache" == *"$1"* ]]
+}
+
+ensure_libusb() {
     # open3d loads libusb-1.0 at import time.
-    if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
+    if ! have_library libusb-1.0.so.0; then
         echo "run.sh: installing libusb-1.0-0 (needed by open3d)" >&2
         apt_install libusb-1.0-0
     fi
+}
+
+setup() {
+    ensure_libusb
     if [ ! -x "$VENV/bin/python" ]; then
         echo "run.sh: creating $VENV" >&2
         if ! "$PY" -m venv "$VENV" 2>/dev/null; then
@@ -44,6 +81,9 @@ setup() {
         echo "$want" > "$stamp"
     fi
 }
+
+# Sourcing run.sh (the tests do) defines the functions above and runs nothing.
+[[ "${BASH_SOURCE[0]}" != "$0" ]] && return 0
 
 cmd="${1:-demo}"
 [ $# -gt 0 ] && shift
