@@ -1,0 +1,306 @@
+"""The models pinned by hand (docs/definitions.md sections 4-6): the particle filter's map
+update and per-whisk likelihood on a 5 x 5 map worked on paper, the noise-level mix and its
+motion noise at 0 < lambda < 1, the odometry fit on noise of a known sigma, and the pose
+graph's loop gates on a loop whose chi-square is known.
+
+Every expected number here is derived in the comments from the definitions, not read from
+the code under test.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from tslam import sources
+from tslam.backends import pose_graph
+from tslam.backends.base import RunContext, Step, make_backend
+from tslam.backends.particle_filter import ParticleFilter, motion
+from tslam.backends.pf_reference import ReferenceParticleFilter
+from tslam.odometry import fit_odometry_model
+from tslam.scan_matching import MatchResult
+
+# ---------------------------------------------------------------- the particle filter, by hand
+# A 0.5 m map of 0.1 m cells centred on the origin: 5 x 5 cells, cell (ix, iy) covering
+# x in [-0.25 + 0.1 ix, -0.15 + 0.1 ix). Cells hold round(100 logit(p)): the prior 0.1 is
+# round(-219.72) = -220, the bounds 0.01 and 0.99 are -460 and 460.
+HAND = {
+    "extent_m": 0.5,
+    "resolution_m": 0.1,
+    "tile_cells": 8,
+    "map_centre": (0.0, 0.0),
+    "p_prior": 0.1,
+    # one blob of 2 nats at its centre, sd 0.1 m, reaching 0.15 m: 200 units at the contact's
+    # cell, round(200 exp(-1/2)) = 121 at the four edge neighbours (0.1 m), round(200 exp(-1))
+    # = 74 at the four corners (0.141 m)
+    "n_blob": 1,
+    "blob_strength": 2.0,
+    "r_blob": 0.1,
+    "blob_cutoff": 1.5,
+    "free_strength": 0.4,  # -40 units per swept free point
+    "free_weight": 1.0,
+    "likelihood_floor": 0.12,
+    "p_miss": 0.2,
+    "likelihood_gain": 0.5,
+    "resample": "neff",
+    "neff_threshold": 1e-9,  # never resample: the weighed poses stay readable
+    "n_particles": 40,
+}
+CONTACT = np.array([[0.01, 0.02]])  # head frame; from the origin: cell (2, 2)
+# the first whisk's swept arc: cells (3, 2), (3, 3) and (4, 2)
+FREE = np.array([[0.11, 0.0], [0.11, 0.11], [0.21, 0.0]])
+# the second whisk's arc, seen from the origin: cells (2, 2), (2, 1) and (3, 2)
+FREE_2 = np.array([[0.01, 0.02], [0.01, -0.08], [0.11, 0.0]])
+
+# The map after the first whisk at the origin (rows iy = 0..4, columns ix = 0..4): free points
+# first, -40 at (3, 2), (3, 3) and (4, 2); then the blob: +200 at (2, 2), +121 at (1, 2), (3, 2),
+# (2, 1), (2, 3), +74 at (1, 1), (3, 1), (1, 3), (3, 3). Nothing reaches a bound.
+HAND_MAP = np.array(
+    [
+        [-220, -220, -220, -220, -220],
+        [-220, -146, -99, -146, -220],
+        [-220, -99, -20, -139, -260],
+        [-220, -146, -99, -186, -220],
+        [-220, -220, -220, -220, -220],
+    ]
+)
+
+
+def _p(units):
+    return 1.0 / (1.0 + math.exp(-units / 100.0))
+
+
+def _hand_cell(x, y):
+    """The hand map's value under world point (x, y); the prior outside the map."""
+    ix, iy = math.floor((x + 0.25) / 0.1), math.floor((y + 0.25) / 0.1)
+    if 0 <= ix < 5 and 0 <= iy < 5:
+        return int(HAND_MAP[iy, ix])
+    return -220
+
+
+def _hand_log_likelihood(x, free_reward):
+    """One particle at (x, 0, 0): the contact's log max(p, floor), plus the arc as one
+    observation with a miss rate, log(p_miss + (1 - p_miss) exp(sum of its points' logs))."""
+    p_contact = _p(_hand_cell(x + 0.01, 0.02))
+    contact = math.log(max(p_contact, 0.12))
+    arc = 0.0
+    for hx, hy in FREE_2:
+        term = math.log(max(1.0 - _p(_hand_cell(x + hx, hy)), 0.12))
+        if free_reward == "penalty-only":  # no reward over an unexplored cell's log(1 - 0.1)
+            term = min(term, math.log(0.9))
+        arc += term
+    return contact + math.log(0.2 + 0.8 * math.exp(arc)), p_contact < 0.12
+
+
+def _hand_steps():
+    sigma = np.array([0.1, 0.0, 0.0])  # the particles spread along x only
+    return [
+        # one whisker whose sweep samples are the free points: one arc per whisk
+        Step(k, float(k), np.zeros(3), sigma, CONTACT, free, extras={"sweep_tips": free[None]})
+        for k, free in enumerate((FREE, FREE_2))
+    ]
+
+
+@pytest.mark.parametrize("free_reward", ["full", "penalty-only"])
+@pytest.mark.parametrize("filter_class", [ParticleFilter, ReferenceParticleFilter])
+def test_the_pf_map_update_and_whisk_likelihood_by_hand(filter_class, free_reward):
+    ctx = RunContext("whisker", np.zeros(3), 2, 1.0, np.array([0.1, 0.0, 0.0]))
+    pf = filter_class(ctx, np.random.default_rng(7), **HAND, free_reward=free_reward)
+    first, second = _hand_steps()
+    pf.step(first)
+    dense = pf.grids.dense(0) if hasattr(pf, "grids") else pf.maps[0]
+    np.testing.assert_array_equal(dense, HAND_MAP, "blob or free-space update")
+    pf.step(second)
+    assert pf.last_indexes is None
+    assert np.all(pf.poses[:, 1:] == 0.0)
+    expected, floored = zip(
+        *(_hand_log_likelihood(x, free_reward) for x in pf.poses[:, 0]), strict=True
+    )
+    expected = np.array(expected)
+    assert any(floored) and not all(floored)  # the floor decides some particles' weights
+    assert np.ptp(expected) > 0.1
+    # some particle's arc crosses the cell swept free (below the prior), where penalty-only
+    # caps the reward at log(1 - p_prior)
+    assert any(_hand_cell(x + hx, hy) == -260 for x in pf.poses[:, 0] for hx, hy in FREE_2)
+    # equal weights before this whisk: w_i = exp(gain ll_i) / sum_j exp(gain ll_j)
+    w = np.exp(0.5 * (expected - expected.max()))
+    np.testing.assert_allclose(pf.last_weights, w / w.sum(), rtol=1e-9, err_msg="likelihood")
+
+
+def test_the_hand_likelihood_tells_each_model_change_apart():
+    """The hand case is sensitive to what it pins: without the floor, with the miss term
+    once per point, without the gain, or with the penalty's cap the other way, the weights
+    move by more than the tolerance of the test above."""
+    xs = np.linspace(-0.2, 0.2, 41)
+    base = np.array([_hand_log_likelihood(x, "full")[0] for x in xs])
+
+    def weights(ll, gain=0.5):
+        w = np.exp(gain * (ll - ll.max()))
+        return w / w.sum()
+
+    no_floor = []
+    per_point = []
+    for x in xs:
+        c = math.log(_p(_hand_cell(x + 0.01, 0.02)))
+        terms = [math.log(1.0 - _p(_hand_cell(x + hx, hy))) for hx, hy in FREE_2]
+        no_floor.append(c + math.log(0.2 + 0.8 * math.exp(sum(terms))))
+        c = math.log(max(_p(_hand_cell(x + 0.01, 0.02)), 0.12))
+        per_point.append(c + sum(math.log(0.2 + 0.8 * math.exp(t)) for t in terms))
+    for other in (weights(np.array(no_floor)), weights(np.array(per_point)), weights(base, 1.0)):
+        assert np.max(np.abs(other / weights(base) - 1)) > 1e-2
+
+
+# ---------------------------------------------------------------- noise level lambda, eq. (1)
+@pytest.fixture(scope="module")
+def small_log():
+    from tslam.robot.simulator import simulate
+
+    return simulate(n_whisks=40, seed=21)
+
+
+def _hand_fit(log):
+    """The paper's fit, written out: true increments in the previous pose's frame, then per
+    channel gain = sum(gt od) / sum(od^2) and sigma the residuals' sample sd."""
+    p = log.pose_gt
+    c, s = np.cos(p[:-1, 2]), np.sin(p[:-1, 2])
+    dx, dy = p[1:, 0] - p[:-1, 0], p[1:, 1] - p[:-1, 1]
+    dth = (p[1:, 2] - p[:-1, 2] + np.pi) % (2 * np.pi) - np.pi
+    gt = np.c_[c * dx + s * dy, -s * dx + c * dy, dth]
+    od = log.odom_raw[1:]
+    gain = (gt * od).sum(0) / (od * od).sum(0)
+    resid = gt - gain * od
+    sigma = np.sqrt(((resid - resid.mean(0)) ** 2).sum(0) / (len(resid) - 1))
+    return np.r_[np.zeros((1, 3)), gt], np.r_[np.zeros((1, 3)), od * gain], sigma
+
+
+def test_a_log_opened_at_lambda_mixes_odometry_and_truth_and_scales_the_noise(small_log):
+    lam = 0.4
+    gt, od, sigma = _hand_fit(small_log)
+    src = sources.open_source(small_log, lam)
+    assert src.context.noise_level == lam
+    np.testing.assert_allclose(src.context.odometry_sigma, lam * sigma, rtol=1e-9)
+    for step in src.steps():
+        # dPsi_IN = lambda dPsi_OD + (1 - lambda) dPsi_GT, noise statistic lambda sigma
+        np.testing.assert_allclose(
+            step.odometry, lam * od[step.index] + (1 - lam) * gt[step.index], atol=1e-12
+        )
+        np.testing.assert_allclose(
+            step.odometry_sigma, lam * sigma, rtol=1e-9, err_msg="noise not lambda sigma"
+        )
+    assert np.all(sigma > 0)
+
+
+def test_the_pf_motion_noise_at_lambda_is_lambda_sigma(small_log):
+    lam = 0.4
+    _, _, sigma = _hand_fit(small_log)
+    step = list(sources.open_source(small_log, lam).steps())[5]
+    n = 20000
+    moved = motion(np.zeros((n, 3)), step, np.random.default_rng(3), 1.0)
+    # from the origin, a pose is its increment: odometry plus noise of sd lambda sigma
+    np.testing.assert_allclose(moved.mean(0), step.odometry, atol=4 * lam * sigma.max() / 100)
+    np.testing.assert_allclose(moved.std(0), lam * sigma, rtol=0.03)
+
+
+# ---------------------------------------------------------------- the odometry fit
+def test_the_odometry_fit_recovers_a_known_gain_and_sigma_exactly():
+    """Noise built to be exactly zero-mean and uncorrelated with the odometry, with a sample
+    sd of exactly sigma: least squares then returns the gain and sigma put in."""
+    rng = np.random.default_rng(4)
+    n = 60
+    od = np.c_[rng.uniform(0.01, 0.1, n), rng.normal(0, 0.02, n), rng.normal(0, 0.2, n)]
+    gain, sigma = np.array([1.2, 0.8, 1.05]), np.array([0.004, 0.003, 0.02])
+    noise = rng.normal(0, 1, (n, 3))
+    for c in range(3):
+        basis = np.c_[np.ones(n), od[:, c]]
+        noise[:, c] -= basis @ np.linalg.lstsq(basis, noise[:, c], rcond=None)[0]
+        noise[:, c] *= sigma[c] / math.sqrt(np.sum(noise[:, c] ** 2) / (n - 1))
+    raw = np.r_[np.zeros((1, 3)), od]
+    gt = np.r_[np.zeros((1, 3)), gain * od + noise]
+    model = fit_odometry_model(raw, gt)
+    np.testing.assert_allclose(model.gain, gain, rtol=1e-12)
+    np.testing.assert_allclose(model.sigma, sigma, rtol=1e-12)
+    assert model.n == n
+
+
+# ---------------------------------------------------------------- the pose graph's loop gates
+SIGMA = np.array([1e-4, 1e-4, 1e-4])  # the floor: the estimate's relative covariance is ~1e-7
+
+
+def _out_and_back():
+    """20 steps of 5 cm along +x, a half turn, 19 back: step 40 is 5 cm from step 0, the
+    only keyframe pair 40 steps apart. Contacts are random: the matcher is replaced."""
+    rng = np.random.default_rng(0)
+    odo = np.zeros((41, 3))
+    odo[1:21, 0] = 0.05
+    odo[21, 2] = np.pi
+    odo[22:, 0] = 0.05
+    return [
+        Step(i, float(i), odo[i], SIGMA, contacts=rng.uniform(-0.2, 0.2, (25, 2)))
+        for i in range(41)
+    ]
+
+
+def _matcher(offset, sd_xy=0.05, sd_theta=0.03):
+    """A stand-in for the scan matcher: a perfect-looking match (score 1, overlap 1, no
+    runner-up) whose pose is the estimate's guess moved by ``offset`` in its own frame."""
+    cov = np.diag([sd_xy**2, sd_xy**2, sd_theta**2])
+
+    def match(ref, contacts, guess, **kwargs):
+        c, s = math.cos(guess[2]), math.sin(guess[2])
+        pose = np.array(
+            [guess[0] + c * offset[0] - s * offset[1], guess[1] + s * offset[0] + c * offset[1],
+             guess[2] + offset[2]]
+        )  # fmt: skip
+        return MatchResult(
+            pose, 1.0, 1.0, 0.0, np.linalg.inv(cov), cov, pose, 1.0, pose, 0.0, 1, 25, 1
+        )
+
+    return match
+
+
+def _run_graph(monkeypatch, offset, **settings):
+    monkeypatch.setattr(pose_graph.sm, "match", _matcher(offset))
+    steps = _out_and_back()
+    ctx = RunContext("whisker", np.zeros(3), len(steps), 1.0, SIGMA)
+    be, _ = make_backend("graph", {"loop_min_gap": 40, **settings}, ctx, np.random.default_rng(0))
+    for st in steps:
+        be.step(st)
+    smoothed = be.smoothed()
+    dead = np.zeros((41, 3))
+    for i in range(1, 41):
+        c, s = math.cos(dead[i - 1, 2]), math.sin(dead[i - 1, 2])
+        o = steps[i].odometry
+        dead[i] = dead[i - 1] + [c * o[0] - s * o[1], s * o[0] + c * o[1], o[2]]
+    return be.diagnostics(), smoothed, dead
+
+
+@pytest.mark.parametrize(("threshold", "status"), [(9.5, "added"), (8.5, "rejected")])
+def test_the_innovation_gate_at_a_known_chi_square(monkeypatch, threshold, status):
+    # the match is 0.15 m off the estimate along x with sd 0.05 m: chi-square (0.15 / 0.05)^2
+    # = 9, less the estimate's own relative variance (~1e-7 against 2.5e-3): 8.998 to 9.000
+    diag, _, _ = _run_graph(
+        monkeypatch, (0.15, 0.0, 0.0), consistency="none", innovation_chi2=threshold
+    )
+    loops = diag["loops"]
+    assert [(lp["j"], lp["k"]) for lp in loops] == [(0, 40)]
+    assert loops[0]["status"] == status, f"innovation gate at {threshold}"
+    if status == "rejected":
+        assert loops[0]["reason"] == "innovation"
+
+
+def test_a_known_false_loop_is_refused(monkeypatch):
+    # a confident match 0.3 m off what the odometry allows: chi-square 36 > 16.27
+    diag, smoothed, dead = _run_graph(monkeypatch, (0.3, 0.0, 0.0))
+    assert diag["loops"][0]["status"] == "rejected"
+    assert diag["loops"][0]["reason"] == "innovation"
+    assert diag["loops_added"] == 0
+    np.testing.assert_allclose(smoothed, dead, atol=1e-6)
+
+
+def test_a_false_loop_inside_the_gate_waits_for_a_consistent_partner(monkeypatch):
+    # 0.1 m off: chi-square 4 passes the innovation gate, but with pairwise consistency a
+    # lone loop has no partner to agree with and is never added
+    diag, smoothed, dead = _run_graph(monkeypatch, (0.1, 0.0, 0.0))
+    assert diag["loops"][0]["status"] == "pending"
+    assert diag["loops_added"] == 0
+    np.testing.assert_allclose(smoothed, dead, atol=1e-6)
