@@ -1,6 +1,7 @@
 """The range front-end: a laser scan becomes observations of the same kind as whisker contacts.
 
-A laser beam is a whisker that reaches far (SPEC 9). Each beam of a scan gives
+A laser beam is a whisker that reaches far (docs/definitions.md section 9). Each beam of a
+scan gives
 
 - a **contact** at its end, in the robot frame, unless the reading is a no-return (at or beyond
   the scan's maximum range, or beyond ``max_range_m`` when that is set lower), or shorter than

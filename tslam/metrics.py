@@ -1,4 +1,6 @@
-"""Trajectory metrics (SPEC 7): the paper's zeta, E, omega_n and Omega, and Kümmerle's relations.
+"""Trajectory metrics: the paper's zeta, E, omega_n and Omega, and Kümmerle's relations.
+
+Defined in docs/definitions.md section 7.
 
 Pure functions over numpy arrays, no I/O. Poses are ``(N, 3)`` arrays ``(x, y, theta)`` in the
 world frame (metres, radians; :mod:`tslam.geometry`); timestamps are ``(N,)`` seconds. Names
@@ -287,10 +289,12 @@ def relation_errors(t, poses, relations, max_dt: float = RELATIONS_MAX_DT) -> di
     """Kümmerle's relation metrics of an estimated trajectory, as a flat JSON-able dict.
 
     Per relation (:func:`relation_residuals`) the translational and rotational errors, absolute
-    and squared; over the relations their mean, sample standard deviation (``ddof = 1``, as SPEC 7
-    asks and Cartographer's re-implementation of the tool computes), min and max. On the Intel
-    log's dead reckoning (FLASER odometry poses) this gives 7.37 +- 14.35 m, the reference. Keys:
-    ``relations_n`` (relations scored), ``relations_skipped`` (no pose within ``max_dt``),
+    and squared; over the relations their mean, sample standard deviation (``ddof = 1``, as
+    docs/definitions.md section 7 defines and Cartographer's re-implementation of the tool
+    computes), min and max. On the Intel log's dead reckoning (FLASER odometry poses) tslam
+    measures 7.37 +- 14.35 m (this code's own figure, kept as a regression check, not a
+    published one). Keys: ``relations_n`` (relations scored), ``relations_skipped`` (no pose
+    within ``max_dt``),
     ``relations_{trans,rot}_abs_{mean,std,min,max}_{m,rad}`` and
     ``relations_{trans,rot}_sq_{mean,std}_{m2,rad2}``. Statistics are NaN where undefined (no
     relation scored, or a std of fewer than 2).

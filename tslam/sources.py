@@ -1,7 +1,7 @@
 """Turn a log into what every back-end sees: a :class:`~tslam.backends.base.RunContext` and a
 sequence of :class:`~tslam.backends.base.Step`.
 
-Whisker logs (SPEC 4): the odometry model is fitted on the log itself (as the paper does) when
+Whisker logs (docs/definitions.md section 4): the odometry model is fitted on the log itself (as the paper does) when
 it has ground truth; the input motion is the paper's eq. (1) mix at the noise level ``lambda``,
 with noise statistic ``lambda sigma``. Step ``n`` carries the estimated contacts of the whiskers
 that touched something and the 10 swept tip points of those that did not.
