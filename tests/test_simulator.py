@@ -157,3 +157,81 @@ def test_a_log_without_truth_or_arena_can_still_be_drawn(tmp_path):
     )
     png = plot.save_run_figure(bare, tmp_path / "bare.png")
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+#: SHA-256 of 150-whisk logs (seed 2013) made before the motion odometry model existed: the
+#: default (per-whisk) model and the original arenas must keep every byte.
+GOLDEN_150 = {
+    (
+        "shrewbot-arena",
+        "attention",
+    ): "16e217a78291dc98ae3233ec3f5bab293e476e4870b79cc1ada85b5065a69379",
+    (
+        "square-arena",
+        "attention",
+    ): "98e3beb8dfcd3e4614780031a476ddfc22e875a7dd7540a81b2af9336902acca",
+    (
+        "cluttered-arena",
+        "attention",
+    ): "0d17a009e98febd6961e660f407ebe3eef79f7be412889beb4e1487c54ce7c78",
+}
+
+
+@pytest.mark.parametrize("arena, behaviour", sorted(GOLDEN_150))
+def test_the_default_recipes_logs_are_unchanged_byte_for_byte(tmp_path, arena, behaviour):
+    path = simulator.simulate_to_file(arena, "shrewbot", behaviour, 150, 2013, tmp_path / "a.npz")
+    assert digest(path) == GOLDEN_150[(arena, behaviour)]
+    assert "model" not in whisker.load(path).meta["odometry_model"]
+
+
+def sampled_errors(increment, alpha, n=20000, seed=0):
+    """Errors ``(n, 3)`` of the motion model's odometry for one true increment repeated."""
+    gt = np.zeros((n + 1, 3))
+    gt[1:] = increment
+    out = simulator.motion_odometry(gt, (1.0, 1.0, 1.0), alpha, np.random.default_rng(seed))
+    return out["odom_raw"][1:] - gt[1:], out
+
+
+def test_motion_odometry_noise_grows_with_the_distance_and_the_angle_moved():
+    # Thrun's model, one term at a time: the standard deviations are known in closed form.
+    err, _ = sampled_errors([0.0, 0.0, 0.0], (0.01, 0.01, 0.01, 0.01))
+    assert np.all(err == 0)  # no motion, no error
+    for turn in (0.5, 1.0):  # a pure turn: rot2 = turn, sd sqrt(alpha1) |turn|
+        err, _ = sampled_errors([0.0, 0.0, turn], (0.04, 0.0, 0.0, 0.0))
+        assert err[:, 2].std() == pytest.approx(0.2 * turn, rel=0.03)
+        assert np.all(err[:, :2] == 0)
+    for step in (0.05, 0.10):  # straight ahead: trans sd sqrt(alpha3) d, heading sqrt(alpha2) d
+        err, _ = sampled_errors([step, 0.0, 0.0], (0.0, 0.09, 0.01, 0.0))
+        assert err[:, 0].std() == pytest.approx(0.1 * step, rel=0.05)
+        assert err[:, 2].std() == pytest.approx(0.3 * step * np.sqrt(2), rel=0.03)
+    err, _ = sampled_errors([0.0, 0.0, 1.0], (0.0, 0.0, 0.0, 0.0004))  # translation from turning
+    assert err[:, 0].std() == pytest.approx(0.02, rel=0.03)
+
+
+def test_a_small_step_back_is_not_read_as_a_half_turn():
+    err, out = sampled_errors([-0.03, 0.0, 0.0], (0.01, 0.0, 0.0, 0.0))
+    assert np.abs(err).max() < 1e-12  # no rotation, so alpha1 adds nothing
+    assert out["relative_sigma"] == pytest.approx([0.0, 0.0, 0.0])
+
+
+def test_each_world_chooses_its_odometry_model_and_settings_override_it():
+    run = simulator.simulate("l-room", n_whisks=60, seed=1)
+    model = run.meta["odometry_model"]
+    assert model["model"] == "motion" and model["alpha"] == list(simulator.SHREWBOT_ALPHA)
+    assert "odometry_model" not in run.meta["simulator"]["settings"]
+    fit = odometry.fit_odometry_model(run.odom_raw, odometry.increments(run.pose_gt))
+    np.testing.assert_allclose(fit.gain, simulator.ODOMETRY_GAIN, rtol=0.1)
+    plain = simulator.simulate("l-room", n_whisks=60, seed=1, odometry_model="per-whisk")
+    assert "model" not in plain.meta["odometry_model"]
+    np.testing.assert_array_equal(plain.pose_gt, run.pose_gt)  # only the odometry differs
+    assert not np.array_equal(plain.odom_raw, run.odom_raw)
+    mine = simulator.simulate(
+        n_whisks=60, seed=1, odometry_model="motion", odometry_alpha=[0.0, 0.0, 0.0, 0.0]
+    )
+    gt = odometry.increments(mine.pose_gt)
+    np.testing.assert_allclose(mine.odom_raw * simulator.ODOMETRY_GAIN, gt, atol=1e-12)
+    assert mine.meta["simulator"]["settings"]["odometry_alpha"] == [0.0, 0.0, 0.0, 0.0]
+    with pytest.raises(UsageError, match="odometry_model 'magic'"):
+        simulator.simulate(n_whisks=5, odometry_model="magic")
+    with pytest.raises(UsageError, match="four numbers"):
+        simulator.simulate(n_whisks=5, odometry_model="motion", odometry_alpha=[1, 2])

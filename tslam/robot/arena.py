@@ -13,6 +13,7 @@ File form (JSON, ``tslam/data/arenas/<name>.json``)::
         {"type": "circle", "center": [-0.6, 0.4], "radius": 0.1},
         {"type": "polygon", "vertices": [[0.1, -0.8], [0.5, -0.7], [0.2, -0.4]]}],
      "start": [0.0, 0.0, 90.0],        # optional: x (m), y (m), heading (deg from +x)
+     "odometry": {"model": "motion"},  # optional: the robot's odometry noise in this world
      "meta": {...}}                    # optional, free-form
 
 ``box`` is a convenience: it is stored as the polygon of its corners, so ``to_dict`` writes only
@@ -25,6 +26,8 @@ All geometric queries are exact (no raster) and vectorised over arrays of segmen
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 
@@ -129,6 +132,11 @@ def points_in_polygon(points, q0, e, polygon_index, n_polygons) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         x_cross = q0[:, 0] + (pts[..., 1] - y0) / e[:, 1] * e[:, 0]
     crossing = straddle & (pts[..., 0] < x_cross)
+    if n_polygons > 64 and np.all(np.diff(polygon_index) >= 0):
+        # Many polygons (a map's cells): sum each polygon's run of edges, not a one-hot product.
+        starts = np.searchsorted(polygon_index, np.arange(n_polygons))
+        counts = np.add.reduceat(crossing.astype(np.int64), starts, axis=-1)
+        return (counts % 2 == 1).reshape(pts.shape[:-2] + (n_polygons,))
     onehot = (polygon_index[:, None] == np.arange(n_polygons)[None, :]).astype(float)
     counts = crossing.astype(float) @ onehot
     return (np.rint(counts).astype(np.int64) % 2 == 1).reshape(pts.shape[:-2] + (n_polygons,))
@@ -142,6 +150,12 @@ def point_segment_distance(points, q0, e) -> np.ndarray:
     s = np.clip(np.sum(w * e, -1) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
     diff = w - s[..., None] * e
     return np.sqrt(np.sum(diff * diff, -1))
+
+
+#: Beyond this many polygons (an occupancy map's rectangles), point queries over many points go
+#: tile by tile (``_TILE_M`` squares), each against the obstacles near its tile only.
+_TILED_ABOVE = 256
+_TILE_M = 1.0
 
 
 # ---------------------------------------------------------------- solid space as arrays
@@ -193,11 +207,32 @@ class Solids:
         elif self.wall_polygon is not None:
             d = point_segment_distance(point, self.w_q0, self.w_e).min()
             wall = self.wall_polygon if d <= radius else None
+        return Solids(wall, *self._obstacles_near(point, radius))
+
+    def _obstacles_near(self, point, radius: float) -> tuple[list, list]:
+        """The circles and polygons whose bounding circles come within ``radius`` of ``point``."""
         dc = np.hypot(*(self.c_center - point).T) - self.c_radius
         dp = np.hypot(*(self.p_center - point).T) - self.p_radius
-        circles = [c for c, d in zip(self.circles, dc, strict=True) if d <= radius]
-        polys = [p for p, d in zip(self.polygons, dp, strict=True) if d <= radius]
-        return Solids(wall, circles, polys)
+        circles = [self.circles[i] for i in np.flatnonzero(dc <= radius)]
+        polys = [self.polygons[i] for i in np.flatnonzero(dp <= radius)]
+        return circles, polys
+
+    def _tiled_is_solid(self, pts) -> np.ndarray:
+        """:meth:`is_solid` tile by tile: a point can only be inside an obstacle whose bounding
+        circle reaches its tile, so each tile's points are tested against those alone."""
+        flat = pts.reshape(-1, 2)
+        wall = self.wall_circle if self.wall_circle is not None else self.wall_polygon
+        solid = Solids(wall, [], []).is_solid(flat)
+        keys = np.floor(flat / _TILE_M).astype(np.int64)
+        tiles, which = np.unique(keys, axis=0, return_inverse=True)
+        order = np.argsort(which.ravel(), kind="stable")
+        bounds = np.cumsum(np.bincount(which.ravel(), minlength=len(tiles)))[:-1]
+        for tile, idx in zip(tiles, np.split(order, bounds), strict=True):
+            centre = (tile + 0.5) * _TILE_M
+            near = Solids(None, *self._obstacles_near(centre, _TILE_M * np.sqrt(0.5)))
+            if not near.empty:
+                solid[idx] |= near.is_solid(flat[idx])
+        return solid.reshape(pts.shape[:-1])
 
     def first_hit(self, p0, p1) -> np.ndarray:
         """First ``t`` in [0, 1] at which ``p0 + t (p1 - p0)`` enters solid space (an obstacle or
@@ -232,6 +267,8 @@ class Solids:
     def is_solid(self, points) -> np.ndarray:
         """``(...)`` bool: the point is inside an obstacle or outside the wall (not free)."""
         pts = np.asarray(points, float)
+        if self.n_polys > _TILED_ABOVE and pts.size > 32:
+            return self._tiled_is_solid(pts)
         solid = np.zeros(pts.shape[:-1], dtype=bool)
         if self.wall_circle is not None:
             w = self.wall_circle
@@ -277,6 +314,7 @@ class Arena:
     obstacles: tuple[Shape, ...] = ()
     start: np.ndarray | None = None  # (3,) x, y (m), theta (rad), or None
     meta: dict = field(default_factory=dict)
+    odometry: dict | None = None  # the robot's odometry noise in this world; None: per-whisk
 
     def __post_init__(self):
         circles = [o for o in self.obstacles if isinstance(o, Circle)]
@@ -344,6 +382,8 @@ class Arena:
                 float(self.start[1]),
                 float(np.degrees(self.start[2])),
             ]
+        if self.odometry is not None:
+            d["odometry"] = dict(self.odometry)
         return d
 
     @classmethod
@@ -370,10 +410,37 @@ class Arena:
         meta = d.get("meta", {})
         if not isinstance(meta, dict):
             raise FormatError(source, "field 'meta' must be an object")
-        arena = cls(name=d["name"], wall=wall, obstacles=shapes, start=start, meta=dict(meta))
+        odometry = _odometry_from_dict(d.get("odometry"), source)
+        arena = cls(
+            name=d["name"],
+            wall=wall,
+            obstacles=shapes,
+            start=start,
+            meta=dict(meta),
+            odometry=odometry,
+        )
         if start is not None and arena.is_solid(start[:2]):
             raise FormatError(source, f"start {d['start']!r} is not in free space")
         return arena
+
+
+def _odometry_from_dict(d, source: str) -> dict | None:
+    """The optional ``odometry`` field: ``{"model": "per-whisk"}`` or ``{"model": "motion",
+    "alpha": [a1, a2, a3, a4]}`` (alpha optional: the simulator's Shrewbot calibration)."""
+    if d is None:
+        return None
+    if not isinstance(d, dict) or d.get("model") not in ("per-whisk", "motion"):
+        raise FormatError(
+            source, f"odometry must be {{'model': 'per-whisk' or 'motion', ...}}, got {d!r}"
+        )
+    unknown = set(d) - {"model", "alpha", "note"}
+    if unknown:
+        raise FormatError(source, f"odometry: unknown fields {sorted(unknown)}")
+    if "alpha" in d and not (_numbers(d["alpha"], 4) and min(d["alpha"]) >= 0):
+        raise FormatError(
+            source, f"odometry.alpha must be four numbers >= 0 (alpha1..alpha4), got {d['alpha']!r}"
+        )
+    return dict(d)
 
 
 def _numbers(value, n=None) -> bool:
@@ -441,13 +508,31 @@ def _shape_from_dict(d, source: str, where: str) -> Shape:
 
 
 def load_arena(name_or_path) -> Arena:
-    """A packaged arena by name (``shrewbot-arena``, ``square-arena``, ``cluttered-arena``), an
-    arena JSON file by path, or an :class:`Arena` (returned as is)."""
+    """A packaged arena by name (``shrewbot-arena``, ``square-arena``, ... see
+    :func:`packaged_arenas`), a packaged occupancy map by name (``tslam/data/maps/<name>.yaml``),
+    an arena JSON file or a map_server YAML file by path, or an :class:`Arena` (returned as is)."""
     if isinstance(name_or_path, Arena):
         return name_or_path
+    from tslam.robot import occupancy_map
+
+    path = Path(str(name_or_path))
+    packaged_map = resources.files("tslam") / "data" / "maps" / f"{name_or_path}.yaml"
+    if path.suffix in (".yaml", ".yml"):
+        return occupancy_map.load_map_arena(path)
+    if path.suffix != ".json" and not path.exists() and packaged_map.is_file():
+        with resources.as_file(packaged_map) as map_path:
+            return occupancy_map.load_map_arena(map_path)
     data, source = datafile.read_json(name_or_path, "arenas", "arena")
     return Arena.from_dict(data, source)
 
 
 def packaged_arenas() -> list[str]:
     return datafile.packaged("arenas")
+
+
+def packaged_maps() -> list[str]:
+    """The names of the packaged occupancy maps (``tslam/data/maps/*.yaml``), sorted."""
+    where = resources.files("tslam") / "data" / "maps"
+    if not where.is_dir():
+        return []
+    return sorted(p.name[:-5] for p in where.iterdir() if p.name.endswith(".yaml"))

@@ -52,6 +52,15 @@ ODOMETRY_GAIN = (1.05, 0.93, 0.92)
 #: Generating noise, relative to the RMS true increment of each channel over the run: the
 #: paper's 9 %, 7 %, 4 % on (u, v, phi), i.e. 7 % on x, 9 % on y, 4 % on theta here.
 ODOMETRY_RELATIVE_SIGMA = (0.07, 0.09, 0.04)
+#: The two odometry noise models: ``per-whisk`` (:func:`raw_odometry`, a fixed sigma per whisk
+#: whatever the motion; the default, and the model of the three original arenas) and ``motion``
+#: (:func:`motion_odometry`, noise that grows with the distance and the angle moved).
+ODOMETRY_MODELS = ("per-whisk", "motion")
+#: Shrewbot's calibration of the motion model, ``(alpha1, alpha2, alpha3, alpha4)`` of Thrun et
+#: al.: rotation variance per squared rotation (rad^2/rad^2) and per squared translation
+#: (rad^2/m^2), translation variance per squared translation (m^2/m^2) and per squared rotation
+#: (m^2/rad^2). How it was found is in docs/simulator.md ("Calibrating the robot").
+SHREWBOT_ALPHA = (0.0015, 0.15, 0.0, 1.5e-5)
 
 
 @dataclass(frozen=True)
@@ -69,6 +78,9 @@ class SimulatorSettings:
     n_rounds: int = 2
     start: tuple[float, float, float] | None = None  # x, y (m), theta (rad); else the arena's
     behaviour_settings: dict = field(default_factory=dict)
+    odometry_model: str | None = None  # "per-whisk" or "motion"; None: the arena's choice
+    odometry_alpha: tuple[float, float, float, float] | None = None  # None: the arena's, else
+    # SHREWBOT_ALPHA
 
     @classmethod
     def from_options(cls, **options) -> SimulatorSettings:
@@ -87,6 +99,12 @@ class SimulatorSettings:
                 opts["motion_limits"] = MotionLimits(**opts["motion_limits"])
         except TypeError as exc:
             raise UsageError(f"simulator settings: {exc}") from None
+        model = opts.get("odometry_model")
+        if model is not None and model not in ODOMETRY_MODELS:
+            raise UsageError(f"odometry_model {model!r}: use one of {', '.join(ODOMETRY_MODELS)}")
+        alpha = opts.get("odometry_alpha")
+        if alpha is not None:
+            opts["odometry_alpha"] = _alpha(alpha, "odometry_alpha")
         for key in ("odometry_gain", "odometry_relative_sigma", "start"):
             if opts.get(key) is not None:
                 opts[key] = tuple(float(v) for v in opts[key])
@@ -97,7 +115,24 @@ class SimulatorSettings:
         d["start"] = None if self.start is None else list(self.start)
         d["odometry_gain"] = list(self.odometry_gain)
         d["odometry_relative_sigma"] = list(self.odometry_relative_sigma)
+        # Left out when unset, so that logs made before these settings existed keep their bytes.
+        for key in ("odometry_model", "odometry_alpha"):
+            if d[key] is None:
+                del d[key]
+            elif key == "odometry_alpha":
+                d[key] = list(d[key])
         return d
+
+
+def _alpha(value, where: str) -> tuple[float, float, float, float]:
+    """Four finite coefficients >= 0, or a :class:`UsageError` naming ``where``."""
+    try:
+        alpha = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        alpha = ()
+    if len(alpha) != 4 or not all(np.isfinite(a) and a >= 0 for a in alpha):
+        raise UsageError(f"{where} must be four numbers >= 0 (alpha1..alpha4), got {value!r}")
+    return alpha
 
 
 def raw_odometry(dpsi_gt, gain, relative_sigma, rng: np.random.Generator) -> dict:
@@ -122,6 +157,66 @@ def raw_odometry(dpsi_gt, gain, relative_sigma, rng: np.random.Generator) -> dic
     od = ((1 - k**2) * gt + k * np.sqrt(1 - k**2) * rms * eps) / g
     od[0] = 0.0
     return {"odom_raw": od, "gain": g, "sigma": k * rms, "relative_sigma": k}
+
+
+def motion_odometry(dpsi_gt, gain, alpha, rng: np.random.Generator) -> dict:
+    """Raw odometry ``(N, 3)`` whose noise grows with the motion: the odometry motion model of
+    Thrun, Burgard and Fox, *Probabilistic Robotics* (2005), section 5.4, its sampling form.
+
+    Each true increment ``(dx, dy, dtheta)`` (head frame) is a first turn ``rot1 =
+    atan2(dy, dx)``, a translation ``trans = hypot(dx, dy)`` and a second turn ``rot2 = dtheta -
+    rot1`` (a motion backwards is a negative translation along the opposite bearing, so that a
+    small step back is not a half turn; with no translation ``rot1 = 0``). Each part gets
+    zero-mean Gaussian noise of variance ``alpha1 rot^2 + alpha2 trans^2`` (the turns) and
+    ``alpha3 trans^2 + alpha4 (rot1^2 + rot2^2)`` (the translation); the noisy motion, divided by
+    the gains ``gain`` (the systematic error, as in :func:`raw_odometry`), is the raw odometry,
+    so ``gain * odom_raw`` is the corrected odometry. Row 0 stays zero.
+
+    Returns ``{"odom_raw": (N, 3), "gain": (3,), "alpha": (4,), "sigma": (3,),
+    "relative_sigma": (3,)}``; ``sigma`` is the realised standard deviation of the corrected
+    odometry's error per channel and ``relative_sigma`` that over the channel's RMS increment.
+    """
+    gt = np.asarray(dpsi_gt, float)
+    g = np.asarray(gain, float)
+    a1, a2, a3, a4 = (float(a) for a in alpha)
+    if np.any(g <= 0) or min(a1, a2, a3, a4) < 0:
+        raise TslamError(f"odometry gains must be > 0 and alphas >= 0: {g}, {alpha}")
+    trans = np.hypot(gt[:, 0], gt[:, 1])
+    rot1 = np.where(trans > 1e-9, np.arctan2(gt[:, 1], gt[:, 0]), 0.0)
+    backward = np.abs(rot1) > np.pi / 2
+    rot1 = np.where(backward, geometry.wrap_angle(rot1 - np.pi), rot1)
+    trans = np.where(backward, -trans, trans)
+    rot2 = geometry.wrap_angle(gt[:, 2] - rot1)
+    eps = rng.normal(size=gt.shape)
+    rot1_n = rot1 + np.sqrt(a1 * rot1**2 + a2 * trans**2) * eps[:, 0]
+    trans_n = trans + np.sqrt(a3 * trans**2 + a4 * (rot1**2 + rot2**2)) * eps[:, 1]
+    rot2_n = rot2 + np.sqrt(a1 * rot2**2 + a2 * trans**2) * eps[:, 2]
+    noisy = np.column_stack(
+        [trans_n * np.cos(rot1_n), trans_n * np.sin(rot1_n), geometry.wrap_angle(rot1_n + rot2_n)]
+    )
+    noisy[0] = 0.0
+    err = noisy[1:] - gt[1:]
+    err[:, 2] = geometry.wrap_angle(err[:, 2])
+    sigma = err.std(axis=0) if len(err) > 1 else np.zeros(3)
+    rms = np.sqrt(np.mean(gt[1:] ** 2, axis=0)) if len(gt) > 1 else np.zeros(3)
+    return {
+        "odom_raw": noisy / g,
+        "gain": g,
+        "alpha": np.array([a1, a2, a3, a4]),
+        "sigma": sigma,
+        "relative_sigma": np.where(rms > 0, sigma / np.where(rms > 0, rms, 1.0), 0.0),
+    }
+
+
+def odometry_choice(arena: Arena, settings: SimulatorSettings) -> tuple[str, tuple | None]:
+    """``(model, alpha)``: the settings' odometry model, else the arena's, else ``per-whisk``;
+    for ``motion``, the settings' alphas, else the arena's, else :data:`SHREWBOT_ALPHA`."""
+    world = arena.odometry or {}
+    model = settings.odometry_model or world.get("model", "per-whisk")
+    if model != "motion":
+        return model, None
+    alpha = settings.odometry_alpha or world.get("alpha") or SHREWBOT_ALPHA
+    return model, tuple(float(a) for a in alpha)
 
 
 def _start_pose(arena: Arena, circles, settings: SimulatorSettings, rng) -> np.ndarray:
@@ -215,12 +310,28 @@ def simulate(
         1.0 + settings.period_jitter * rng_time.normal(size=n_whisks), 0.5, 1.5
     )
     t = np.cumsum(periods)
-    odo = raw_odometry(
-        odometry.increments(pose_gt),
-        settings.odometry_gain,
-        settings.odometry_relative_sigma,
-        rng_odometry,
-    )
+    model, alpha = odometry_choice(arena, settings)
+    dpsi_gt = odometry.increments(pose_gt)
+    if model == "motion":
+        odo = motion_odometry(dpsi_gt, settings.odometry_gain, alpha, rng_odometry)
+    else:
+        odo = raw_odometry(
+            dpsi_gt, settings.odometry_gain, settings.odometry_relative_sigma, rng_odometry
+        )
+    odometry_meta = {
+        "channels": ["x", "y", "theta"],
+        "gain": odo["gain"].tolist(),
+        "sigma": odo["sigma"].tolist(),
+        "relative_sigma": odo["relative_sigma"].tolist(),
+        "note": "generating values: dPsi_GT = G dPsi_OD' + Gamma (paper section II-E)",
+    }
+    if model == "motion":
+        odometry_meta["model"] = "motion"
+        odometry_meta["alpha"] = odo["alpha"].tolist()
+        odometry_meta["note"] = (
+            "generating values: Thrun et al.'s odometry motion model with alpha1..alpha4, then "
+            "the gains G; sigma and relative_sigma are the realised errors of G dPsi_OD'"
+        )
     meta = {
         "source": "simulated",
         "arena": arena.to_dict(),
@@ -234,13 +345,7 @@ def simulate(
             "seed": int(seed),
             "settings": settings.to_dict(),
         },
-        "odometry_model": {
-            "channels": ["x", "y", "theta"],
-            "gain": odo["gain"].tolist(),
-            "sigma": odo["sigma"].tolist(),
-            "relative_sigma": odo["relative_sigma"].tolist(),
-            "note": "generating values: dPsi_GT = G dPsi_OD' + Gamma (paper section II-E)",
-        },
+        "odometry_model": odometry_meta,
         "sensor_events": {"missed": missed, "spurious": spurious},
         "motions": motions,
     }

@@ -200,7 +200,13 @@ def _arena_statistics(log, meta) -> dict:
     swept = _cells(tips - origin, VISIT_CELL_M) & free
     circles = physics.footprint(log.array)
     centres = geometry.transform_points(log.pose_gt[:, None, :], circles[:, :2])
-    clearance = arena.clearance(centres) - circles[:, 2]
+    # In chunks of whisks: a map's world has thousands of edges, each point is tested on all.
+    clearance = np.concatenate(
+        [
+            arena.clearance(c) - circles[:, 2]
+            for c in np.array_split(centres, -(-len(centres) // 64))
+        ]
+    )
     return {
         "arena_visited_fraction": len(visited) / len(free),
         "arena_swept_fraction": len(swept) / len(free),
