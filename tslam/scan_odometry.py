@@ -65,6 +65,14 @@ class Settings(pydantic.BaseModel):
     sigma_rad: float = pydantic.Field(
         0.01, gt=0, description="sigma of a refined increment's rotation, rad"
     )
+    constant_velocity: bool = pydantic.Field(
+        True,
+        description="also match from the last step's motion (odometry that stalls and "
+        "catches up); the match with more pairs at the final gate wins",
+    )
+    lever_m: float = pydantic.Field(
+        5.0, gt=0, description="a heading gap moves points this far out by lever x angle, m"
+    )
 
 
 @numba.njit(cache=True)
@@ -276,6 +284,16 @@ def _icp(
     return pose, n_pairs, rms, it, True
 
 
+def _better(a: MatchResult, b: MatchResult | None) -> bool:
+    """``a`` explains more of the scan than ``b``: more pairs at the final gate, then a lower
+    rms (a failed match explains nothing)."""
+    if not a.ok:
+        return False
+    if b is None or not b.ok:
+        return True
+    return (a.n_pairs, -a.rms_m) > (b.n_pairs, -b.rms_m)
+
+
 def _gates(s: Settings) -> np.ndarray:
     """The correspondence gate of each iteration: ``coarse_iterations`` from
     ``max_correspondence_m`` down to ``min_correspondence_m`` (geometric), then the smallest
@@ -337,9 +355,11 @@ class ScanOdometry:
         self.last_keyframe: np.ndarray | None = None
         self.submap: Submap | None = None
         self._gates = _gates(self.settings)
+        self.last_increment: np.ndarray | None = None
         self.n_steps = 0
         self.n_refined = 0
         self.n_failed = 0
+        self.n_constant_velocity = 0
 
     def refine(self, step: Step) -> Step:
         """The step with its odometry refined by its scan (see the module docstring)."""
@@ -357,6 +377,17 @@ class ScanOdometry:
         if self.submap is not None and len(self.submap) and len(points) >= s.min_pairs:
             prior = s.prior_scale * np.asarray(step.odometry_sigma, dtype=float)
             result = match_scan(points, guess, self.submap, prior, s, self._gates)
+            if s.constant_velocity and self.last_increment is not None:
+                # Odometry can stall and then catch up in one step (the MIT CSAIL log): the
+                # scan also tries the last step's motion (its prior then centred there), and
+                # the match explaining more of the scan wins.
+                moving = geometry.compose(self.pose, self.last_increment)
+                gap = geometry.ominus(moving, guess)
+                if np.hypot(gap[0], gap[1]) + abs(gap[2]) * s.lever_m > s.min_correspondence_m:
+                    other = match_scan(points, moving, self.submap, prior, s, self._gates)
+                    if _better(other, result) and self._distinct(other, result):
+                        result = other
+                        self.n_constant_velocity += 1
         if result is not None and result.ok:
             pose = result.pose
             sigma = np.array([s.sigma_m, s.sigma_m, s.sigma_rad])
@@ -368,6 +399,7 @@ class ScanOdometry:
         increment = (
             geometry.ominus(pose, self.pose) if result is not None and result.ok else odometry
         )
+        self.last_increment = increment if result is not None and result.ok else None
         self.pose = pose
         moved = geometry.ominus(pose, self.last_keyframe)
         if (
@@ -382,6 +414,14 @@ class ScanOdometry:
             "rms_m": np.nan if result is None else result.rms_m,
         }
         return dataclasses.replace(step, odometry=increment, odometry_sigma=sigma, extras=extras)
+
+    def _distinct(self, a: MatchResult, b: MatchResult | None) -> bool:
+        """The two matches reached different poses (beyond the final gate at ``lever_m``)."""
+        if b is None or not b.ok:
+            return True
+        gap = geometry.ominus(a.pose, b.pose)
+        s = self.settings
+        return bool(np.hypot(gap[0], gap[1]) + abs(gap[2]) * s.lever_m > s.min_correspondence_m)
 
     def _add_keyframe(self, points: np.ndarray) -> None:
         s = self.settings
@@ -404,6 +444,7 @@ class ScanOdometry:
             "scan_odometry_steps": self.n_steps,
             "scan_odometry_refined": self.n_refined,
             "scan_odometry_failed": self.n_failed,
+            "scan_odometry_constant_velocity": self.n_constant_velocity,
         }
 
 
