@@ -54,8 +54,13 @@ def _add_run(sub):
     p = sub.add_parser("run", help="run one method on one log")
     p.add_argument("--method", required=True, help="pf, graph, dead-reckoning or module:Class")
     p.add_argument(
-        "--log", required=True, help="a whisker log (.npz), a CARMEN log or a dataset name"
+        "--log",
+        required=True,
+        help="a whisker log (.npz), a CARMEN log, a ROS bag (.bag, .db3, .mcap, a ROS 2 bag "
+        "folder) or a dataset name",
     )
+    p.add_argument("--scan-topic", help="a ROS bag's LaserScan topic (default /scan)")
+    p.add_argument("--odom-topic", help="a ROS bag's Odometry or tf topic (default /odom)")
     p.add_argument("--noise-level", type=float, default=None, help="the paper's lambda (default 1)")
     p.add_argument("--particles", type=int, default=None, help="n_particles (particle filter)")
     p.add_argument("--seed", type=int, default=0)
@@ -73,8 +78,15 @@ def _cmd_run(args) -> int:
     settings = _parse_sets(args.set)
     if args.particles is not None:
         settings["n_particles"] = args.particles
+    log = args.log
+    topics = {"scan_topic": args.scan_topic, "odom_topic": args.odom_topic}
+    topics = {key: value for key, value in topics.items() if value}
+    if topics:
+        from tslam import sources
+
+        log = sources.open_source(log, args.noise_level, args.relations, topics=topics)
     result = run_mod.run(
-        args.log,
+        log,
         args.method,
         settings=settings,
         noise_level=args.noise_level,
@@ -166,6 +178,26 @@ def _cmd_stats(args) -> int:
         _print_json(out)
     else:
         print(stats.format_statistics(out))
+    return 0
+
+
+# ---------------------------------------------------------------- convert
+def _add_convert(sub):
+    p = sub.add_parser("convert", help="write a whisker log (.npz) as a ROS bag")
+    p.add_argument("log", help="a whisker log (.npz) or a simulated dataset name")
+    p.add_argument("--out", required=True, help="X.bag: a ROS 1 bag; else a ROS 2 bag folder")
+    p.add_argument("--storage", choices=["sqlite3", "mcap"], default="sqlite3", help="ROS 2 only")
+    p.set_defaults(func=_cmd_convert)
+
+
+def _cmd_convert(args) -> int:
+    from tslam import datasets
+    from tslam.logs import rosbag
+
+    path = rosbag.write_whisker_bag(
+        datasets.load_whisker_log(args.log), args.out, storage=args.storage
+    )
+    print(f"wrote {path}")
     return 0
 
 
@@ -318,6 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_metrics,
         _add_simulate,
         _add_stats,
+        _add_convert,
         _add_graph,
         _add_bench,
         _add_table,

@@ -4,7 +4,8 @@ logs shipped in the repository's ``datasets/`` folder.
 A name is resolved before a path: ``shrewbot-arena`` is the default simulated log (made on first
 use, then read from the cache folder ``$TSLAM_CACHE``, default ``~/.cache/tslam``); ``intel`` is
 the Intel Research Lab CARMEN log. Anything else is taken as a path; a CARMEN log's reference
-relations are found beside it by name (``intel.relations`` beside ``intel.clf.bz2``).
+relations are found beside it by name (``intel.relations`` beside ``intel.clf.bz2``, and
+``run.relations`` beside a ROS bag ``run.bag`` or a ROS 2 bag folder ``run``).
 """
 
 from __future__ import annotations
@@ -142,7 +143,7 @@ def sibling_relations(path: Path) -> Path | None:
     base = path.name
     for suffix in (".gz", ".bz2", ".xz"):
         base = base.removesuffix(suffix)
-    for suffix in (".clf", ".log", ".gfs"):
+    for suffix in (".clf", ".log", ".gfs", ".bag", ".db3", ".mcap"):
         base = base.removesuffix(suffix)
     candidate = path.with_name(base + ".relations")
     return candidate if candidate.exists() and candidate != path else None
@@ -150,6 +151,13 @@ def sibling_relations(path: Path) -> Path | None:
 
 def is_whisker_log(path: Path) -> bool:
     return path.suffix == ".npz"
+
+
+def is_rosbag(path: Path) -> bool:
+    """A ROS 1 ``.bag``, a ROS 2 ``.db3`` or ``.mcap`` file, or a ROS 2 bag folder."""
+    from tslam.logs import rosbag
+
+    return rosbag.is_rosbag(path)
 
 
 def load_whisker_log(name_or_path: str | Path):

@@ -21,7 +21,7 @@ import numpy as np
 
 from tslam import datasets, odometry
 from tslam.backends.base import RunContext, Step
-from tslam.errors import TslamError
+from tslam.errors import TslamError, UsageError
 
 
 @dataclass
@@ -196,11 +196,16 @@ def open_source(
     noise_level: float | None = 1.0,
     relations: str | Path | None = None,
     max_steps: int | None = None,
+    topics: dict | None = None,
 ) -> Source:
-    """A :class:`Source` from a dataset name, a path (whisker ``.npz`` or CARMEN) or a log object
-    (a :class:`Source` is returned as it is: e.g. a laser log opened with another ``laser.yaml``).
+    """A :class:`Source` from a dataset name, a path (whisker ``.npz``, CARMEN or ROS bag) or a
+    log object (a :class:`Source` is returned as it is: e.g. a laser log opened with another
+    ``laser.yaml``).
 
-    ``relations`` (a path) overrides the relations that come with a named dataset.
+    ``relations`` (a path) overrides the relations that come with a named dataset. ``topics``
+    (``scan_topic``, ``odom_topic``: :func:`tslam.logs.rosbag.read_laser_bag`'s keywords) names
+    a ROS bag's topics; default ``/scan`` and ``/odom``. A bag in the whisker layout
+    (``docs/rosbags.md``) opens as a whisker log.
     """
     from tslam.logs import relations as relations_io
 
@@ -212,6 +217,8 @@ def open_source(
             log, 1.0 if noise_level is None else noise_level, "<memory>", max_steps, rel
         )
     path, shipped_rel = datasets.resolve(log)
+    if topics and not datasets.is_rosbag(path):
+        raise UsageError(f"{path} is not a ROS bag: topics apply to ROS bags only")
     if rel is None and shipped_rel is not None:
         rel = relations_io.read_relations(shipped_rel)
     if datasets.is_whisker_log(path):
@@ -219,8 +226,19 @@ def open_source(
 
         lam = 1.0 if noise_level is None else noise_level
         return whisker_source(whisker.load(path), lam, str(log), max_steps, rel)
+    if datasets.is_rosbag(path) and not topics:
+        from tslam.logs import rosbag
+
+        if rosbag.has_whisker_layout(path):
+            lam = 1.0 if noise_level is None else noise_level
+            return whisker_source(rosbag.read_whisker_bag(path), lam, str(log), max_steps, rel)
     if noise_level not in (None, 1.0):
         raise TslamError("--noise-level applies to whisker logs with ground truth only")
+    if datasets.is_rosbag(path):
+        from tslam.logs import rosbag
+
+        bag = rosbag.read_laser_bag(path, **(topics or {}))
+        return laser_source(bag, str(log), rel, max_steps)
     from tslam.logs import carmen
 
     return laser_source(carmen.read_carmen(path), str(log), rel, max_steps)
