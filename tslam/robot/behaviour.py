@@ -270,11 +270,157 @@ class WallFollowing:
         return np.array([s["step_m"], 0.0, noise])
 
 
-BEHAVIOURS = {"attention": TactileAttention, "wall-following": WallFollowing}
+class FrontierExploration:
+    """Frontier seeking on top of tactile attention, for worlds larger than the whiskers' reach.
+
+    The robot keeps a coarse grid of what its whiskers have told it, in the world frame
+    (``cell_m = 0.1``): a cell is *free* when a swept tip (or the nose) passed through it without
+    contact, *touched* when a reported contact fell in it. A *frontier* is a free cell beside a
+    cell never sensed. After each whisk:
+
+    1. with a goal frontier, step along the shortest 4-connected path to it through free cells
+       (a breadth-first search), aiming ``lookahead_cells`` along the path (the simulator bounds
+       the motion and keeps the head clear of what it has not sensed);
+    2. with none, or once the goal is sensed or ``patience`` whisks pass without reaching it (it
+       is then given up), choose the frontier nearest along such paths;
+    3. with no reachable frontier left, tactile attention decides (:class:`TactileAttention`,
+       whose settings ``attention`` passes on).
+
+    While under way, a contact straight ahead (within ``bump_m`` of the nose, within 30 deg of
+    the heading) hands the whisk to attention, so the head still orients to what it touches and
+    the touched cells reroute the next plan. Like inhibition of return, the grid uses the true
+    pose: the head's short-term kinematics are taken as exact; only the odometry is noisy.
+    """
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        cell_m: float = 0.1,
+        lookahead_cells: int = 2,
+        patience: int = 25,
+        bump_m: float = 0.06,
+        attention: dict | None = None,
+    ):
+        self.rng = rng
+        self.attention = TactileAttention(rng, **(attention or {}))
+        self.settings = dict(
+            cell_m=cell_m,
+            lookahead_cells=lookahead_cells,
+            patience=patience,
+            bump_m=bump_m,
+            attention=self.attention.settings,
+        )
+        self._state: dict[tuple[int, int], int] = {}  # cell -> FREE or TOUCHED
+        self._given_up: set[tuple[int, int]] = set()
+        self._goal: tuple[int, int] | None = None
+        self._goal_age = 0
+        self._last_pose = None
+        self.last_target_kind = "none"
+
+    _FREE, _TOUCHED = 1, 2
+    _STEPS = ((1, 0), (-1, 0), (0, 1), (0, -1))
+
+    def _cell(self, xy) -> tuple[int, int]:
+        return (
+            int(np.floor(xy[0] / self.settings["cell_m"])),
+            int(np.floor(xy[1] / self.settings["cell_m"])),
+        )
+
+    def _sense(self, pose, whisk: physics.Whisk) -> None:
+        tips = whisk.sweep_tips.copy()
+        tips[whisk.contact, -1] = np.nan  # the last tip of a contact is the contact itself
+        free = geometry.transform_points(pose, tips.reshape(-1, 2))
+        for xy in [pose[:2], *free[np.isfinite(free[:, 0])]]:
+            self._state.setdefault(self._cell(xy), self._FREE)
+        for xy in geometry.transform_points(pose, whisk.contact_est[whisk.contact]):
+            self._state[self._cell(xy)] = self._TOUCHED
+
+    def _passable(self, cell) -> bool:
+        return self._state.get(cell) == self._FREE
+
+    def _is_frontier(self, cell) -> bool:
+        x, y = cell
+        return cell not in self._given_up and any(
+            (x + dx, y + dy) not in self._state for dx, dy in self._STEPS
+        )
+
+    def _plan(self, start) -> list[tuple[int, int]]:
+        """The path (cells, start excluded) to ``self._goal``, or to the nearest frontier when
+        there is no goal (which it then becomes); empty when none is reachable."""
+        from collections import deque
+
+        parent = {start: start}
+        queue = deque([start])
+        found = None
+        while queue:
+            cell = queue.popleft()
+            if cell != start and (
+                cell == self._goal if self._goal is not None else self._is_frontier(cell)
+            ):
+                found = cell
+                break
+            x, y = cell
+            for dx, dy in self._STEPS:
+                nxt = (x + dx, y + dy)
+                if nxt not in parent and (self._passable(nxt) or nxt == self._goal):
+                    parent[nxt] = cell
+                    queue.append(nxt)
+        if found is None:
+            return []
+        path = [found]
+        while parent[path[-1]] != start:
+            path.append(parent[path[-1]])
+        self._goal = found
+        return path[::-1]
+
+    def choose(self, pose, whisk: physics.Whisk) -> np.ndarray:
+        """The desired head motion ``(3,)`` (head frame) after ``whisk``, made at ``pose``."""
+        s = self.settings
+        pose = np.asarray(pose, float)
+        self._sense(pose, whisk)
+        attended = self.attention.choose(pose, whisk)  # keeps its memory (and draws) every whisk
+        pts = whisk.contact_est[whisk.contact]
+        ahead = (np.hypot(pts[:, 0], pts[:, 1]) < s["bump_m"] + 0.16) & (
+            np.abs(np.arctan2(pts[:, 1], pts[:, 0])) < np.radians(30)
+        )
+        if ahead.any():
+            self.last_target_kind = "contact"
+            return attended
+        here = self._cell(pose[:2])
+        self._goal_age += 1
+        # A head that did not move since the last whisk is blocked: give the goal up at once.
+        blocked = self._last_pose is not None and np.allclose(pose, self._last_pose, atol=1e-3)
+        self._last_pose = pose.copy()
+        if self._goal is not None and (
+            not self._is_frontier(self._goal) or self._goal_age > s["patience"] or blocked
+        ):
+            if self._goal_age > s["patience"] or blocked:
+                self._given_up.add(self._goal)
+            self._goal = None
+        if self._goal is None:
+            self._goal_age = 0
+        path = self._plan(here)
+        if not path:
+            self._goal = None
+            self.last_target_kind = "attention"
+            return attended
+        target = path[min(len(path), s["lookahead_cells"]) - 1]
+        world = (np.array(target, float) + 0.5) * s["cell_m"]
+        local = geometry.transform_points(geometry.inverse(pose), world[None])[0]
+        self.last_target_kind = "frontier"
+        return orient_to(local, 0.0)
+
+
+BEHAVIOURS = {
+    "attention": TactileAttention,
+    "wall-following": WallFollowing,
+    "exploration": FrontierExploration,
+}
 
 
 def make_behaviour(name: str, rng: np.random.Generator, **settings):
-    """A behaviour by name (``attention``, ``wall-following``) with its settings."""
+    """A behaviour by name (``attention``, ``wall-following``, ``exploration``) with its
+    settings."""
     if name not in BEHAVIOURS:
         raise UsageError(f"unknown behaviour {name!r} (known: {', '.join(BEHAVIOURS)})")
     try:
