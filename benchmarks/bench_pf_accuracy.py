@@ -48,45 +48,33 @@ import numpy as np
 
 RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 LOG = "shrewbot-arena"
-SELECTED = {
-    # Chosen on two *other* simulated logs (shrewbot-arena@7 and @8: simulator seeds 7 and 8),
-    # 5 filter seeds each, never on this log (docs/particle_filter.md, "Selected settings"): a
-    # whisk's whole likelihood tempered to the power 0.2 (its ~60 points are not independent
-    # observations) and resampling on low N_eff; the paper's map and all else unchanged.
-    "localisation": {"likelihood_gain": 0.2, "resample": "neff"},
-    # The shaft model (``localisation_model=clearance``), chosen on the same tuning logs, 8 filter
-    # seeds each (docs/particle_filter.md, sessions 6 and 7): scored along the whiskers' shafts
-    # against the true geometry's signed distance, tempered to 0.3, the weighted-mean output.
-    "localisation_shaft": {
-        "localisation_model": "clearance",
-        "likelihood_gain": 0.3,
-        "resample": "neff",
-        "contact_sigma_m": 0.015,
-        "contact_floor": 0.05,
-        "free_weight": 0.05,
-        "free_sigma_m": 0.02,
-        "free_floor": 0.1,
-        "output": "mean",
-    },
+#: The settings each condition adds to ``mode=localisation, n_particles=100`` (or to N_P for slam),
+#: read from the shipped presets (``tslam list presets`` gives each one's provenance: where it was
+#: chosen and what it measured): the paper's map tempered (chosen on two *other* simulated logs,
+#: shrewbot-arena@7 and @8, never on this log), the shaft model (chosen on the same tuning logs),
+#: the shaft model with 5 proposal samples per particle (compared on @7-@10), and with the
+#: moment-keeping jitter after each resampling (chosen on @7-@16; worse on this log, so an option
+#: measured beside the selection, not the selection).
+CONDITION_PRESETS = {
+    "localisation": "localisation-tempered",
+    "localisation_shaft": "localisation-shaft",
+    "localisation_shaft_k5": "localisation-shaft-k5",
+    "localisation_shaft_regularised": "localisation-shaft-regularised",
 }
-#: The shaft model with the sampled optimal proposal (``proposal_samples`` 5: 500 likelihoods
-#: per whisk for 100 particles). On the tuning logs @7-@10, 8 filter seeds each, against
-#: ``localisation_shaft``: E median lower on all four and as many runs over 0.3 m (13
-#: of 32), and a filter whose spread covers the truth (docs/particle_filter.md, session 8).
-SELECTED["localisation_shaft_k5"] = {**SELECTED["localisation_shaft"], "proposal_samples": 5}
-#: The shaft model with the moment-keeping jitter after each resampling (``regularise_bandwidth``
-#: 0.2), chosen on the tuning logs @7-@16 (8 filter seeds each, two draws: 28 and 23 of 80 runs
-#: over 0.3 m against 34 for ``localisation_shaft``; bandwidths 0.1 / 0.3 on @11-@16: 21 / 18
-#: of 48 against 21). Run once on this log after that: worse (E 57 mm, 5 of 10 over 0.3 m,
-#: against 36.7 mm and 3 of 10), so an option measured beside the selection, not the selection
-#: (docs/particle_filter.md, session 9).
-SELECTED["localisation_shaft_regularised"] = {
-    **SELECTED["localisation_shaft"],
-    "regularise_bandwidth": 0.2,
-}
+
+
+def _preset_extra(name: str) -> dict:
+    """A preset's pf settings less the mode and particle count the condition sets itself."""
+    from tslam import presets
+
+    settings = presets.load(name).settings_for("pf")
+    return {k: v for k, v in settings.items() if k not in ("mode", "n_particles")}
+
+
+SELECTED = {key: _preset_extra(name) for key, name in CONDITION_PRESETS.items()}
 #: The other reading of the paper for SLAM: the free points score a particle too (the default
 #: before; on the tuning logs it made full SLAM worse than its input on every run).
-FREE_SCORED = {"free_weight": 1.0}
+FREE_SCORED = _preset_extra("slam-free-scored")
 
 
 def unaligned_error(res) -> np.ndarray:

@@ -13,11 +13,18 @@ import logging
 import sys
 from pathlib import Path
 
-from tslam import __version__
+from tslam import __version__, commands
 from tslam.errors import TslamError, UsageError
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", commands.DefaultsFormatter)
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs):
+        return commands.show_default(super().add_argument(*args, **kwargs))
+
     def error(self, message):
         raise UsageError(f"{self.prog}: {message}")
 
@@ -68,6 +75,9 @@ def _add_run(sub):
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="any other setting")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--preset", help="a named bundle of settings (tslam list presets); --set and --particles win"
+    )
     p.set_defaults(func=_cmd_run)
 
 
@@ -85,6 +95,7 @@ def _cmd_run(args) -> int:
         from tslam import sources
 
         log = sources.open_source(log, args.noise_level, args.relations, topics=topics)
+    commands.prepare_logs([args.log], progress=not args.quiet)
     result = run_mod.run(
         log,
         args.method,
@@ -93,6 +104,7 @@ def _cmd_run(args) -> int:
         seed=args.seed,
         relations=args.relations,
         progress=not args.quiet,
+        preset=args.preset,
     )
     result.save(args.out)
     print(metrics_table(result))
@@ -173,6 +185,7 @@ def _cmd_stats(args) -> int:
     from tslam import datasets
     from tslam.robot import stats
 
+    commands.prepare_logs([args.log], progress=True)
     out = stats.log_statistics(datasets.load_whisker_log(args.log))
     if args.json:
         _print_json(out)
@@ -256,7 +269,11 @@ def _add_bench(sub):
         help="stored runs made by other code (tslam's, or an outside back-end's file): refuse "
         "to resume (default), run them again, or keep them",
     )
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--preset",
+        help="a named bundle of settings (tslam list presets) under --grid and the sweep file's",
+    )
     p.set_defaults(func=_cmd_bench)
 
 
@@ -273,6 +290,7 @@ def _cmd_bench(args) -> int:
 
     _quiet_dask(args)
     spec = sweep.spec_from_args(args)
+    commands.prepare_logs(spec.logs, progress=not args.quiet)
     summary = sweep.run_sweep(
         spec,
         scheduler=args.scheduler,
@@ -356,6 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
         _add_table,
         _add_plot,
         _add_demo,
+        commands.add_list,
+        commands.add_settings,
     ):
         add(sub)
     return parser

@@ -99,9 +99,10 @@ def recipe_hash(name: str) -> str:
     return digest.hexdigest()[:12]
 
 
-def simulated_path(name: str) -> Path:
+def simulated_path(name: str, progress: bool = False) -> Path:
     """The cached file of a simulated dataset, made on first use (written atomically, so
-    concurrent processes, such as a sweep's workers, never read a half-written log)."""
+    concurrent processes, such as a sweep's workers, never read a half-written log);
+    ``progress`` shows the simulator's progress bar when it has to be made."""
     from tslam.robot import simulator
 
     args = recipe(name)
@@ -114,18 +115,19 @@ def simulated_path(name: str) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
         try:
-            simulator.simulate_to_file(**args, out=tmp)
+            simulator.simulate_to_file(**args, out=tmp, progress=progress)
             os.replace(tmp, path)
         finally:
             tmp.unlink(missing_ok=True)
     return path
 
 
-def resolve(name_or_path: str | Path) -> tuple[Path, Path | None]:
-    """``(log path, relations path or None)`` for a dataset name or a path."""
+def resolve(name_or_path: str | Path, progress: bool = False) -> tuple[Path, Path | None]:
+    """``(log path, relations path or None)`` for a dataset name or a path; ``progress`` as
+    in :func:`simulated_path`."""
     key = str(name_or_path)
     if recipe(key) is not None:
-        return simulated_path(key), None
+        return simulated_path(key, progress), None
     if key in REAL:
         log_file, rel_file = REAL[key]
         return REPO_DATASETS / log_file, REPO_DATASETS / rel_file

@@ -133,6 +133,7 @@ class RunResult:
     odometry_model: dict | None = None
     step_times_ms: np.ndarray | None = None
     covariances: np.ndarray | None = None  # (N, 3, 3) of the online poses, if the back-end says
+    preset: dict | None = None  # the preset used: its name and the settings it gave (tslam.presets)
 
     def summary(self) -> dict:
         """The JSON part of the result (everything but the arrays)."""
@@ -149,6 +150,7 @@ class RunResult:
             "versions": self.versions,
             "diagnostics": self.diagnostics,
             "odometry_model": self.odometry_model,
+            "preset": self.preset,
             "n_steps": int(len(self.t)),
         }
 
@@ -242,6 +244,7 @@ def run(
     relations=None,
     max_steps: int | None = None,
     progress: bool = False,
+    preset: str | None = None,
 ) -> RunResult:
     """Run ``method`` on ``log`` (a dataset name, a path or a log object) and score it.
 
@@ -249,8 +252,18 @@ def run(
     ``noise_level`` is the paper's lambda (default 1, or 0 for ``mode=mapping``);
     ``seed`` seeds the back-end's generator through ``numpy.random.SeedSequence``. A source
     may carry per-method default settings (``context.meta["backend_settings"]``; laser logs
-    carry ``backends:`` of ``laser.yaml``): they are the defaults under ``settings``.
+    carry ``backends:`` of ``laser.yaml``): they are the defaults under ``settings``. A
+    ``preset`` (a name of :mod:`tslam.presets`) lies between the two: above the source's
+    defaults, under ``settings``.
     """
+    if preset is not None:
+        from tslam import presets
+
+        record = presets.load(preset).record(method)
+        merged = {**record["settings"], **(settings or {})}
+        result = run(log, method, merged, noise_level, seed, relations, max_steps, progress)
+        result.preset = record
+        return result
     settings = dict(settings or {})
     lam = default_noise_level(settings) if noise_level is None else float(noise_level)
     src = sources.open_source(log, lam, relations, max_steps)

@@ -91,11 +91,14 @@ class SweepSpec(pydantic.BaseModel):
     seed: int = pydantic.Field(0, ge=0)
     max_steps: int | None = pydantic.Field(None, ge=1)
     relations: dict[str, str] = pydantic.Field(default_factory=dict)
+    preset: str | None = None
     out: str | None = None
 
     def identity(self) -> dict:
-        """The JSON form that defines the sweep (``out`` excluded), as stored in ``spec.json``."""
-        return json.loads(json.dumps(self.model_dump(exclude={"out"}), sort_keys=True))
+        """The JSON form that defines the sweep (``out`` excluded, and ``preset`` when unset, so
+        that the specs stored before presets existed still match), as stored in ``spec.json``."""
+        exclude = {"out"} | ({"preset"} if self.preset is None else set())
+        return json.loads(json.dumps(self.model_dump(exclude=exclude), sort_keys=True))
 
 
 @dataclass(frozen=True)
@@ -113,6 +116,7 @@ class RunTask:
     seed: int
     max_steps: int | None = None
     relations: str | None = None
+    preset: str | None = None  # the preset whose settings lie under ``settings`` (tslam.presets)
 
 
 @dataclass
@@ -239,7 +243,7 @@ def spec_from_args(args) -> SweepSpec:
         data["methods"] = [m.strip() for m in args.methods.split(",") if m.strip()]
     if args.grid:
         data["grid"] = parse_grid(args.grid)
-    for name in ("realisations", "seed", "out", "max_steps"):
+    for name in ("realisations", "seed", "out", "max_steps", "preset"):
         value = getattr(args, name, None)
         if value is not None:
             data[name] = value
@@ -331,6 +335,17 @@ def expand(spec: SweepSpec, check_logs: bool = True, unavailable: str = "error")
     for method in spec.settings:
         if method not in spec.methods:
             raise UsageError(f"settings are given for {method!r}, which is not among the methods")
+    preset_settings: dict[str, dict] = {}
+    if spec.preset is not None:
+        from tslam import presets
+
+        preset = presets.load(spec.preset)
+        preset_settings = {m: preset.methods[m] for m in spec.methods if m in preset.methods}
+        if not preset_settings:
+            raise UsageError(
+                f"preset {spec.preset!r} has settings for {', '.join(sorted(preset.methods))}, "
+                f"none of the sweep's methods"
+            )
     for key in grid:
         if key in RUN_KEYS:
             continue
@@ -348,6 +363,13 @@ def expand(spec: SweepSpec, check_logs: bool = True, unavailable: str = "error")
         clash = sorted(set(fixed[method]) & set(grid))
         if clash:
             raise UsageError(f"{method!r}: {clash[0]!r} is both a fixed setting and a grid key")
+        # a preset's settings lie under the fixed settings and the grid
+        under = {
+            k: v
+            for k, v in preset_settings.get(method, {}).items()
+            if k not in fixed[method] and k not in grid
+        }
+        fixed[method] = {**under, **fixed[method]}
         if classes[method] is not None:
             validate_settings(method, classes[method], fixed[method])
 
@@ -394,6 +416,7 @@ def expand(spec: SweepSpec, check_logs: bool = True, unavailable: str = "error")
                             run_id=_run_id(method, r, identity),
                             index=len(tasks),
                             params=params,
+                            preset=spec.preset if method in preset_settings else None,
                             **identity,
                         )
                     )
@@ -519,6 +542,7 @@ def execute(task: RunTask) -> dict:
             seed=task.seed,
             relations=task.relations,
             max_steps=task.max_steps,
+            preset=task.preset,
         )
         out["status"] = "ok"
     except Exception as exc:  # a failing run is data, not the sweep's failure

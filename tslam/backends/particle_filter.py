@@ -93,7 +93,11 @@ class Settings(pydantic.BaseModel):
 
     model_config = pydantic.ConfigDict(extra="forbid")
 
-    mode: Literal["slam", "localisation", "mapping"] = "slam"
+    mode: Literal["slam", "localisation", "mapping"] = pydantic.Field(
+        "slam",
+        description="slam: a map per particle; localisation: one fixed true map; mapping: the "
+        "paper's lambda = 0, one particle on the true path",
+    )
     n_particles: int = pydantic.Field(100, ge=1, description="N_P")
     p_prior: float = pydantic.Field(0.1, gt=0, lt=1, description="initial cell probability")
     r_blob: float = pydantic.Field(0.025, gt=0, description="blob standard deviation, m")
@@ -146,7 +150,10 @@ class Settings(pydantic.BaseModel):
         le=1,
         description="exponent of a whisk's whole likelihood (tempering; 1: the paper's filter)",
     )
-    resample: Literal["every-step", "neff"] = "every-step"
+    resample: Literal["every-step", "neff"] = pydantic.Field(
+        "every-step",
+        description="resample after every whisk (the paper), or when N_eff < neff_threshold * N",
+    )
     smoothed_output: bool = pydantic.Field(
         True,
         description="also give the final highest-posterior particle's whole path (its ancestry; "
@@ -177,7 +184,11 @@ class Settings(pydantic.BaseModel):
     )
     extent_m: float = pydantic.Field(4.0, gt=0, description="map side, m")
     resolution_m: float = pydantic.Field(0.0125, gt=0, description="cell side, m")
-    map_centre: Literal["auto", "arena", "initial-pose"] | tuple[float, float] = "auto"
+    map_centre: Literal["auto", "arena", "initial-pose"] | tuple[float, float] = pydantic.Field(
+        "auto",
+        description="the maps' centre: the arena's when the log carries it, else the initial "
+        "pose (auto); or [x, y], m",
+    )
     tile_cells: int = pydantic.Field(
         64,
         ge=1,
