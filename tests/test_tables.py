@@ -32,7 +32,8 @@ def record(index, method, noise, r, omega, ms, settings=None, smoothed=None, sta
             "noise_level": noise,
             "metrics": {"omega": omega, "E_m": 2 * omega, "zeta_1800s": math.nan},
             "metrics_smoothed": None if smoothed is None else {"omega": smoothed},
-            "timing": {"ms_per_step_mean": ms, "smoothing_s": 0.5},
+            # a run's mean per-step time is its median's triple here, so a column can tell them apart
+            "timing": {"ms_per_step_median": ms, "ms_per_step_mean": 3 * ms, "smoothing_s": 0.5},
         }
     else:
         rec["error"] = "RuntimeError: boom"
@@ -76,13 +77,13 @@ def test_statistics_over_realisations_per_parameter_point(tmp_path):
     assert (om["min"], om["median"], om["max"]) == (1.0, 2.0, 4.0)
     assert om["mean"] == pytest.approx(7 / 3, rel=1e-15)
     assert rows[("a", "online", 0.5, 1, "E_m")]["median"] == 4.0
-    ms = rows[("a", "online", 0.5, 1, "ms_per_step")]
+    ms = rows[("a", "online", 0.5, 1, "ms_per_step_median")]
     assert (ms["min"], ms["median"], ms["mean"], ms["max"]) == (10.0, 20.0, 30.0, 60.0)
     # the smoothed estimate is its own row set, with the smoothing time, not the step time
     sm = rows[("a", "smoothed", 0.5, 1, "omega")]
     assert (sm["min"], sm["median"], sm["max"]) == (0.25, 0.5, 1.0)
     assert ("a", "smoothed", 0.5, 1, "smoothing_s") in rows
-    assert ("a", "smoothed", 0.5, 1, "ms_per_step") not in rows
+    assert ("a", "smoothed", 0.5, 1, "ms_per_step_median") not in rows
     # a point with a failed run counts it; NaN (zeta of a short run) is no value
     k2 = rows[("a", "online", 0.5, 2, "omega")]
     assert (k2["n"], k2["failed"], k2["median"]) == (1, 1, 3.0)
@@ -120,7 +121,7 @@ def test_the_table_does_not_depend_on_the_order_runs_finished_in(tmp_path):
 
 def test_formats(tmp_path):
     folder = write_sweep(tmp_path, RECORDS, GRID)
-    parsed = list(csv.DictReader(io.StringIO(tables.sweep_table(folder, fmt="csv"))))
+    parsed = list(csv.DictReader(io.StringIO(tables.sweep_table(folder, fmt="csv", form="long"))))
     first = parsed[0]
     assert list(first) == [
         "log", "method", "estimate", "noise_level", "k", "metric", "n", "failed",
@@ -129,11 +130,11 @@ def test_formats(tmp_path):
     om = next(r for r in parsed if r["k"] == "1" and r["metric"] == "omega" and r["method"] == "a"
               and r["estimate"] == "online")  # fmt: skip
     assert float(om["mean"]) == 7 / 3  # csv keeps full precision
-    md = tables.sweep_table(folder, fmt="md").splitlines()
+    md = tables.sweep_table(folder, fmt="md", form="long").splitlines()
     assert md[0].startswith("| log | method | estimate | noise_level | k | metric |")
     assert md[1].count("---:") == 8 and len(md) == 2 + len(parsed)
-    assert "| 2.333 |" in tables.sweep_table(folder, fmt="md")
-    tex = tables.sweep_table(folder, fmt="latex")
+    assert "| 2.333 |" in tables.sweep_table(folder, fmt="md", form="long")
+    tex = tables.sweep_table(folder, fmt="latex", form="long")
     assert tex.startswith("\\begin{tabular}{lllrrlrrrrrr}\n\\toprule")
     assert "noise\\_level" in tex and tex.endswith("\\bottomrule\n\\end{tabular}")
     with pytest.raises(UsageError, match="unknown table format 'xls'"):
@@ -148,6 +149,41 @@ def test_the_command(tmp_path, capsys):
     assert "ms_per_step" not in out
     assert cli.main(["table", str(tmp_path / "nothing")]) == 2
     assert "is not a sweep folder" in capsys.readouterr().err
+
+
+def test_the_wide_table_has_one_row_per_point_and_a_column_per_metric(tmp_path):
+    folder = write_sweep(tmp_path, RECORDS, GRID)
+    parsed = list(csv.DictReader(io.StringIO(tables.sweep_table(folder, fmt="csv"))))
+    assert list(parsed[0]) == [
+        "log", "method", "estimate", "noise_level", "k", "n", "failed",
+        "omega (median)", "E_m (median)", "ms_per_step_median (median)", "smoothing_s (median)",
+    ]  # fmt: skip
+    points = {(r["method"], r["estimate"], r["noise_level"], r["k"]): r for r in parsed}
+    assert len(parsed) == len(points) == 5  # a online k=1, k=2, a smoothed k=1, b at 0.5 and 1
+    a1 = points[("a", "online", "0.5", "1")]
+    assert (a1["n"], a1["failed"], a1["omega (median)"], a1["E_m (median)"]) == (
+        "3", "0", "2.0", "4.0",
+    )  # fmt: skip
+    assert a1["ms_per_step_median (median)"] == "20.0"  # the runs' medians, not their means
+    assert a1["smoothing_s (median)"] == ""
+    assert points[("a", "online", "0.5", "2")]["failed"] == "1"
+    assert points[("a", "smoothed", "0.5", "1")]["omega (median)"] == "0.5"
+    b = points[("b", "online", "1.0", "")]
+    assert (b["n"], b["omega (median)"]) == ("2", "0.7")
+    mean = list(csv.DictReader(io.StringIO(tables.sweep_table(folder, fmt="csv", stat="mean"))))
+    assert float(mean[0]["omega (mean)"]) == 7 / 3
+    with pytest.raises(UsageError, match="unknown statistic 'mode'"):
+        tables.sweep_table(folder, stat="mode")
+    with pytest.raises(UsageError, match="unknown table form 'tall'"):
+        tables.sweep_table(folder, form="tall")
+
+
+def test_the_command_gives_the_long_form_on_request(tmp_path, capsys):
+    folder = write_sweep(tmp_path, RECORDS, GRID)
+    assert cli.main(["table", str(folder), "--format", "csv", "--long"]) == 0
+    assert capsys.readouterr().out == tables.sweep_table(folder, fmt="csv", form="long") + "\n"
+    assert cli.main(["table", str(folder), "--format", "csv", "--stat", "max"]) == 0
+    assert "omega (max)" in capsys.readouterr().out
 
 
 def test_write_json_makes_folders_and_round_trips(tmp_path):

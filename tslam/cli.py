@@ -76,7 +76,8 @@ def _add_run(sub):
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(
-        "--preset", help="a named bundle of settings (tslam list presets); --set and --particles win"
+        "--preset",
+        help="a named bundle of settings (tslam list presets); --set and --particles win",
     )
     p.set_defaults(func=_cmd_run)
 
@@ -310,6 +311,17 @@ def _add_table(sub):
     p.add_argument("--by", help="comma-separated keys to group by")
     p.add_argument("--metrics", help="comma-separated metrics (default: omega, zeta_1800s, ...)")
     p.add_argument("--no-timing", action="store_true", help="leave out the timing rows")
+    p.add_argument(
+        "--long",
+        action="store_true",
+        help="one row per point and metric with min, median, mean and max (not one per point)",
+    )
+    p.add_argument(
+        "--stat",
+        choices=["min", "median", "mean", "max"],
+        default="median",
+        help="the statistic over realisations in the wide table's cells",
+    )
     p.set_defaults(func=_cmd_table)
 
 
@@ -320,7 +332,13 @@ def _cmd_table(args) -> int:
     metrics = args.metrics.split(",") if args.metrics else None
     print(
         tables.sweep_table(
-            args.dir, fmt=args.format, by=by, metrics=metrics, timing=not args.no_timing
+            args.dir,
+            fmt=args.format,
+            by=by,
+            metrics=metrics,
+            timing=not args.no_timing,
+            form="long" if args.long else "wide",
+            stat=args.stat,
         )
     )
     return 0

@@ -1,7 +1,13 @@
 """Result tables: one run's metrics, and sweep tables (Markdown, LaTeX, CSV).
 
-A sweep table is made from a sweep folder's store (``results.jsonl``) alone. Its rows are one
-per parameter point and metric, in "long" form::
+A sweep table is made from a sweep folder's store (``results.jsonl``) alone. By default it is
+"wide": one row per parameter point, one column per metric holding one statistic over the
+realisations (the median unless asked otherwise; the header says which)::
+
+    | log | method | estimate | <grid keys> | n | failed | omega (median) | E_m (median) | ... |
+
+The "long" form (``form="long"``) has all four statistics, one row per parameter point and
+metric::
 
     | log | method | estimate | <grid keys> | metric | n | failed | min | median | mean | max |
 
@@ -10,8 +16,8 @@ noise level and the sweep's other grid keys), ``n`` counts the realisations with
 run shorter than its interval, is left out), ``failed`` the point's failed runs, and the four
 statistics are taken over realisations. ``estimate`` is ``online`` or ``smoothed`` (the methods
 that smooth have both; like is compared with like, so it is always a grouping key). The timing
-rows (``ms_per_step``: a run's mean time per step, for the online estimate; ``smoothing_s`` for
-the smoothed one) are measurements, not results: leave them out (``timing=False``) to compare
+rows (``ms_per_step_median``: a run's median time per step, as ``tslam run`` reports it, for
+the online estimate; ``smoothing_s`` for the smoothed one) are measurements, not results: leave them out (``timing=False``) to compare
 two sweeps number for number. Rows are sorted (numbers as numbers, a missing value first), so
 the same store gives the same table whatever order its runs finished in.
 """
@@ -90,7 +96,7 @@ SWEEP_METRICS = (
 )
 #: Timing rows: (name, estimate it belongs to, key of ``RunResult.timing``).
 TIMING_ROWS = (
-    ("ms_per_step", "online", "ms_per_step_mean"),
+    ("ms_per_step_median", "online", "ms_per_step_median"),
     ("smoothing_s", "smoothed", "smoothing_s"),
 )
 STATS = ("min", "median", "mean", "max")
@@ -318,22 +324,61 @@ def format_table(
     raise UsageError(f"unknown table format {fmt!r} (md, latex, csv)")
 
 
+FORMS = ("wide", "long")
+
+
+def widen(keys: list[str], rows: list[dict], stat: str = "median") -> tuple[list[str], list[dict]]:
+    """Long rows (:func:`sweep_summary`) as wide ones: one per parameter point, with ``n`` (the
+    most realisations any metric has a value from), ``failed`` and ``"<metric> (<stat>)"``
+    columns in the metrics' order; metrics without a value anywhere get no column."""
+    from tslam.errors import UsageError
+
+    if stat not in STATS:
+        raise UsageError(f"unknown statistic {stat!r} (use one of {', '.join(STATS)})")
+    metrics: list[str] = []
+    points: dict[tuple, dict] = {}
+    for r in rows:
+        point = tuple(r[k] for k in keys)
+        wide = points.setdefault(point, {**{k: r[k] for k in keys}, "n": 0, "failed": r["failed"]})
+        if r["metric"] == "-":
+            continue
+        if r["metric"] not in metrics:
+            metrics.append(r["metric"])
+        wide["n"] = max(wide["n"], r["n"])
+        wide[f"{r['metric']} ({stat})"] = r[stat]
+    columns = [f"{m} ({stat})" for m in metrics]
+    return columns, [
+        {c: w.get(c) for c in [*keys, "n", "failed", *columns]} for w in points.values()
+    ]
+
+
 def sweep_table(
     folder: str | Path,
     fmt: str = "md",
     by: list[str] | None = None,
     metrics: list[str] | None = None,
     timing: bool = True,
+    form: str = "wide",
+    stat: str = "median",
 ) -> str:
-    """The table of a sweep folder: per parameter point and metric, min/median/mean/max over
-    realisations (see the module docstring). ``fmt``: ``md``, ``latex`` or ``csv`` (full
+    """The table of a sweep folder (see the module docstring). ``form``: ``wide`` (one row per
+    parameter point, ``stat`` over realisations per metric column) or ``long`` (one row per
+    point and metric, min/median/mean/max). ``fmt``: ``md``, ``latex`` or ``csv`` (full
     precision; the others show 4 significant digits). ``by``: grouping keys (default
     :func:`default_keys`). ``metrics``: which metrics (default :data:`SWEEP_METRICS`)."""
+    from tslam.errors import UsageError
+
+    if form not in FORMS:
+        raise UsageError(f"unknown table form {form!r} (use one of {', '.join(FORMS)})")
     keys, rows = sweep_summary(folder, by=by, metrics=metrics, timing=timing)
-    columns = keys + ["metric", "n", "failed", *STATS]
+    if form == "long":
+        columns, numbers = keys + ["metric", "n", "failed", *STATS], {"n", "failed", *STATS}
+    else:
+        metric_columns, rows = widen(keys, rows, stat)
+        columns, numbers = keys + ["n", "failed", *metric_columns], {"n", "failed", *metric_columns}
     precise = fmt == "csv"
     cells = [[_cell(r[c], precise) for c in columns] for r in rows]
-    numeric = {"n", "failed", *STATS} | {
+    numeric = numbers | {
         k for k in keys if any(isinstance(r[k], int | float) and r[k] is not None for r in rows)
     }
     return format_table(columns, cells, fmt, numeric)
