@@ -691,6 +691,10 @@ class IncrementalOptimizer:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(relinearize_threshold)
         params.relinearizeSkip = relinearize_skip
+        # QR, not Cholesky: a long chain's marginals (the Freiburg clinic log: 2000 m^2 after
+        # 3,560 scans against a 1e-6 m gauge) square the condition number past what
+        # Cholesky's pivots survive ("Indeterminate linear system" on a plain odometry chain).
+        params.setFactorization("QR")
         self._isam = gtsam.ISAM2(params)
         self._new = _Graph()
         self._estimate = None

@@ -421,11 +421,8 @@ class PoseGraph:
         ref_pts, ref_free = self._submap(j, j - s.reference_steps, j + s.reference_steps + 1, True)
         if len(ref_pts) < s.min_submap_points:
             return None
-        observed = ref_free if s.match_region == "observed" else None
-        ref = sm.Reference.build(
-            ref_pts, s.field_resolution_m, s.field_sigma_m, margin=s.search_xy_max_m,
-            observed=observed, observed_radius=s.observed_radius_m,
-        )  # fmt: skip
+        # The window is the relative pose's own uncertainty, search_sigmas wide; the min and
+        # max only bound the work (a window at a max is "clipped": the truth may lie outside).
         xj, xk = self._estimates(np.array([j, kf.step]))
         guess = geometry.ominus(xk, xj)
         cov = self._relative_covariance(j, kf.step, xj, xk)
@@ -438,6 +435,11 @@ class PoseGraph:
         search_th = float(
             np.clip(s.search_sigmas * np.sqrt(cov[2, 2]), s.search_theta_min, s.search_theta_max)
         )
+        observed = ref_free if s.match_region == "observed" else None
+        ref = sm.Reference.build(
+            ref_pts, s.field_resolution_m, s.field_sigma_m, margin=search_xy + 3 * s.field_sigma_m,
+            observed=observed, observed_radius=s.observed_radius_m,
+        )  # fmt: skip
         r = sm.match(
             ref,
             kf.contacts,

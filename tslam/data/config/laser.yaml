@@ -62,7 +62,9 @@ backends:
     likelihood_floor: 0.05
   # The pose graph on scan-matched odometry factors, loop closures at laser scale: keyframes
   # every 40 scans, submaps of 40 scans matched against +-30 scans around an earlier keyframe
-  # on a 10 cm likelihood field, search windows of 3 sigma clipped to 0.1-0.6 m, 0.03-0.2 rad.
+  # on a 10 cm likelihood field. The search window is 3 sigma of the relative pose's own
+  # covariance; its bounds (0.1-4 m, 0.03-0.5 rad) only bound the work of one search, so that
+  # a loop back after metres and tens of degrees of drift is still searched whole.
   graph:
     odometry_source: scan-match
     keyframe_interval: 40
@@ -80,9 +82,9 @@ backends:
     near_m: 1.0
     max_candidates: 1
     search_xy_min_m: 0.1
-    search_xy_max_m: 0.6
+    search_xy_max_m: 4.0
     search_theta_min: 0.03
-    search_theta_max: 0.2
+    search_theta_max: 0.5
     distinct_xy_m: 0.3
     distinct_theta: 0.2
     min_score: 0.3
