@@ -10,11 +10,12 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 from pathlib import Path
 
 from tslam import __version__, commands
-from tslam.errors import TslamError, UsageError
+from tslam.errors import UsageError, describe, doing
 
 
 class _Parser(argparse.ArgumentParser):
@@ -53,7 +54,63 @@ def _literal(text: str):
 
 
 def _print_json(obj) -> None:
-    print(json.dumps(obj, indent=2, sort_keys=True, default=float))
+    """Strict JSON: NaN and infinities (undefined figures) are written as null."""
+    from tslam.run import jsonable
+
+    print(json.dumps(jsonable(obj, nonfinite=None), indent=2, sort_keys=True, allow_nan=False))
+
+
+def _at_least(minimum: int):
+    """An argparse type: an integer >= ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} is less than {minimum}")
+        return value
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+def _finite(lo: float | None = None, hi: float | None = None, above: float | None = None):
+    """An argparse type: a finite number, in ``[lo, hi]`` or ``> above`` where given."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"{value:g} is outside [{lo:g}, {hi:g}]")
+        if above is not None and not value > above:
+            raise argparse.ArgumentTypeError(f"{value:g} is not greater than {above:g}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+def _nonempty(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty name")
+    return text
+
+
+def _refuse_existing_file(path, overwrite: bool) -> None:
+    """Before any work: an output file that exists is kept unless ``--overwrite``."""
+    if path is None:
+        return
+    target = Path(path)
+    if target.is_dir():
+        raise UsageError(f"--out {target} is a folder, not a file")
+    if target.exists() and not overwrite:
+        raise UsageError(f"--out {target} exists; give --overwrite to replace it")
 
 
 # ---------------------------------------------------------------- run
@@ -63,17 +120,30 @@ def _add_run(sub):
     p.add_argument(
         "--log",
         required=True,
+        type=_nonempty,
         help="a whisker log (.npz), a CARMEN log, a ROS bag (.bag, .db3, .mcap, a ROS 2 bag "
         "folder) or a dataset name",
     )
     p.add_argument("--scan-topic", help="a ROS bag's LaserScan topic (default /scan)")
     p.add_argument("--odom-topic", help="a ROS bag's Odometry or tf topic (default /odom)")
-    p.add_argument("--noise-level", type=float, default=None, help="the paper's lambda (default 1)")
-    p.add_argument("--particles", type=int, default=None, help="n_particles (particle filter)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--noise-level",
+        type=_finite(0.0, 1.0),
+        default=None,
+        help="the paper's lambda, in [0, 1] (default 1)",
+    )
+    p.add_argument(
+        "--particles", type=_at_least(1), default=None, help="n_particles (particle filter)"
+    )
+    p.add_argument("--seed", type=_at_least(0), default=0)
     p.add_argument("--relations", default=None, help="reference relations (CARMEN logs)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="any other setting")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, type=_nonempty, help="output folder")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the run already in --out (its files are removed first)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(
         "--preset",
@@ -89,6 +159,7 @@ def _cmd_run(args) -> int:
     settings = _parse_sets(args.set)
     if args.particles is not None:
         settings["n_particles"] = args.particles
+    run_mod.check_out_folder(args.out, overwrite=args.overwrite)  # before the run, not after
     log = args.log
     topics = {"scan_topic": args.scan_topic, "odom_topic": args.odom_topic}
     topics = {key: value for key, value in topics.items() if value}
@@ -107,7 +178,8 @@ def _cmd_run(args) -> int:
         progress=not args.quiet,
         preset=args.preset,
     )
-    result.save(args.out)
+    with doing(f"writing {args.out}"):
+        result.save(args.out, overwrite=args.overwrite)
     print(metrics_table(result))
     print(f"wrote {args.out}")
     return 0
@@ -120,7 +192,9 @@ def _add_metrics(sub):
     p.add_argument("--ref", help="ground truth, TUM format")
     p.add_argument("--relations", help="reference relations file (t1 t2 x y z roll pitch yaw)")
     p.add_argument("--odometry", help="the input (dead-reckoning) trajectory, TUM format")
-    p.add_argument("--zeta-interval", type=float, default=1800.0, help="T_zeta, seconds")
+    p.add_argument(
+        "--zeta-interval", type=_finite(above=0.0), default=1800.0, help="T_zeta, seconds (> 0)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_metrics)
 
@@ -128,19 +202,39 @@ def _add_metrics(sub):
 def _cmd_metrics(args) -> int:
     from tslam import metrics
     from tslam.logs import relations, tum
+    from tslam.run import explained_metrics
 
-    t_est, est = tum.read_tum(args.est)
-    ref = tum.read_tum(args.ref) if args.ref else None
-    odo = tum.read_tum(args.odometry) if args.odometry else None
-    rel = relations.read_relations(args.relations) if args.relations else None
-    out = metrics.evaluate(
-        t_est, est, reference=ref, odometry=odo, relations=rel, zeta_interval_s=args.zeta_interval
-    )
+    def read(path, reader):
+        with doing(f"reading {path}"):
+            return reader(path) if path else None
+
+    t_est, est = read(args.est, tum.read_tum)
+    ref = read(args.ref, tum.read_tum)
+    odo = read(args.odometry, tum.read_tum)
+    rel = read(args.relations, relations.read_relations)
+    with doing(f"scoring {args.est}"):
+        out = explained_metrics(
+            metrics.evaluate,
+            t_est,
+            est,
+            reference=ref,
+            odometry=odo,
+            relations=rel,
+            zeta_interval_s=args.zeta_interval,
+        )
+    reasons: dict[str, list[str]] = {}
+    for key, why in out.get("undefined", {}).items():
+        reasons.setdefault(why, []).append(key)
+    for why, keys in reasons.items():
+        more = f" and {len(keys) - 1} more" if len(keys) > 1 else ""
+        logging.getLogger("tslam.cli").warning("%s%s undefined: %s", keys[0], more, why)
     if args.json:
         _print_json(out)
     else:
+        undefined = out.pop("undefined", {})
         for key in sorted(out):
-            print(f"{key:32s} {out[key]}")
+            note = f"  (undefined: {undefined[key]})" if key in undefined else ""
+            print(f"{key:32s} {out[key]}{note}")
     return 0
 
 
@@ -150,16 +244,23 @@ def _add_simulate(sub):
     p.add_argument("--arena", default="shrewbot-arena", help="a packaged arena name or a file")
     p.add_argument("--array", default="shrewbot", help="a packaged whisker array name or a file")
     p.add_argument("--behaviour", default="attention", help="attention or wall-following")
-    p.add_argument("--whisks", type=int, default=2857)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, help="the log to write (.npz)")
+    p.add_argument("--whisks", type=_at_least(1), default=2857)
+    p.add_argument("--seed", type=_at_least(0), default=0)
+    p.add_argument("--out", required=True, type=_nonempty, help="the log to write (.npz)")
+    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     p.add_argument("--plot", help="also draw the run (PNG)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_simulate)
 
 
 def _cmd_simulate(args) -> int:
+    from tslam import limits
     from tslam.robot import simulator
+    from tslam.robot.array import load_array
+
+    _refuse_existing_file(args.out, args.overwrite)
+    _refuse_existing_file(args.plot, args.overwrite)
+    limits.check_simulation(args.whisks, load_array(args.array).n_whiskers)
 
     path = simulator.simulate_to_file(
         arena=args.arena,
@@ -187,7 +288,8 @@ def _cmd_stats(args) -> int:
     from tslam.robot import stats
 
     commands.prepare_logs([args.log], progress=True)
-    out = stats.log_statistics(datasets.load_whisker_log(args.log))
+    with doing(f"reading {args.log}"):
+        out = stats.log_statistics(datasets.load_whisker_log(args.log))
     if args.json:
         _print_json(out)
     else:
@@ -226,6 +328,7 @@ def _add_graph(sub):
     )
     p.add_argument("--robust", choices=["gnc", "none"], default="none")
     p.add_argument("--out", help="write the optimised poses (TUM, vertex id as time)")
+    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_graph)
 
@@ -233,9 +336,11 @@ def _add_graph(sub):
 def _cmd_graph(args) -> int:
     from tslam.backends import graph_optimizer
 
-    out = graph_optimizer.optimize_g2o_file(
-        args.file, isotropic=args.isotropic, robust=args.robust, out=args.out
-    )
+    _refuse_existing_file(args.out, args.overwrite)
+    with doing(f"optimising {args.file}"):
+        out = graph_optimizer.optimize_g2o_file(
+            args.file, isotropic=args.isotropic, robust=args.robust, out=args.out
+        )
     if args.json:
         _print_json(out)
     else:
@@ -256,12 +361,14 @@ def _add_bench(sub):
         metavar="KEY=V1,V2",
         help="a grid axis: noise_level or a setting; a setting applies to the methods that have it",
     )
-    p.add_argument("--realisations", type=int, default=None)
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--max-steps", type=int, default=None, help="use only the first N steps")
+    p.add_argument("--realisations", type=_at_least(1), default=None)
+    p.add_argument("--seed", type=_at_least(0), default=None)
+    p.add_argument(
+        "--max-steps", type=_at_least(1), default=None, help="use only the first N steps"
+    )
     p.add_argument("--out", help="the sweep's folder (its store; resumable)")
     p.add_argument("--scheduler", help="a Dask scheduler address (tcp://host:port)")
-    p.add_argument("--workers", type=int, default=None, help="local cluster workers")
+    p.add_argument("--workers", type=_at_least(1), default=None, help="local cluster workers")
     p.add_argument("--retry-failed", action="store_true", help="run failed runs again")
     p.add_argument(
         "--stale",
@@ -292,14 +399,15 @@ def _cmd_bench(args) -> int:
     _quiet_dask(args)
     spec = sweep.spec_from_args(args)
     commands.prepare_logs(spec.logs, progress=not args.quiet)
-    summary = sweep.run_sweep(
-        spec,
-        scheduler=args.scheduler,
-        n_workers=args.workers,
-        progress=not args.quiet,
-        retry_failed=args.retry_failed,
-        stale=args.stale,
-    )
+    with doing(f"running the sweep into {spec.out}"):
+        summary = sweep.run_sweep(
+            spec,
+            scheduler=args.scheduler,
+            n_workers=args.workers,
+            progress=not args.quiet,
+            retry_failed=args.retry_failed,
+            stale=args.stale,
+        )
     print(summary)
     return 1 if summary.n_failed else 0
 
@@ -330,8 +438,10 @@ def _cmd_table(args) -> int:
 
     by = args.by.split(",") if args.by else None
     metrics = args.metrics.split(",") if args.metrics else None
-    print(
-        tables.sweep_table(
+    with doing(f"reading {args.dir}"):
+        if metrics:
+            _check_table_metrics(args.dir, metrics)
+        text = tables.sweep_table(
             args.dir,
             fmt=args.format,
             by=by,
@@ -340,8 +450,25 @@ def _cmd_table(args) -> int:
             form="long" if args.long else "wide",
             stat=args.stat,
         )
-    )
+    print(text)
     return 0
+
+
+def _check_table_metrics(folder, wanted: list[str]) -> None:
+    """A metric asked for that no stored run has is a usage error, not an empty row."""
+    from tslam import sweep
+
+    known = {"ms_per_step", "smoothing_s"}
+    for record in sweep.read_store(folder):
+        result = record.get("result") or {}
+        for part in ("metrics", "metrics_smoothed"):
+            known.update(result.get(part) or {})
+    unknown = [m for m in wanted if m not in known]
+    if unknown and known - {"ms_per_step", "smoothing_s"}:
+        raise UsageError(
+            f"no run in {folder} has the metric {unknown[0]!r} "
+            f"(they have: {', '.join(sorted(known))})"
+        )
 
 
 def _add_plot(sub):
@@ -362,7 +489,7 @@ def _cmd_plot(args) -> int:
 def _add_demo(sub):
     p = sub.add_parser("demo", help="the main job: benchmark the methods on the default log")
     p.add_argument("--out", default="out/demo")
-    p.add_argument("--whisks", type=int, default=None, help="use only the first N whisks")
+    p.add_argument("--whisks", type=_at_least(1), default=None, help="use only the first N whisks")
     p.set_defaults(func=_cmd_demo)
 
 
@@ -400,6 +527,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command; every error ends here as one line on stderr and an exit status (2: a
+    usage error, 1: any other failure, 130: interrupted); ``--debug`` re-raises instead. Output
+    cut short by a closed pipe (``tslam table ... | head``) ends quietly with status 141."""
     argv = sys.argv[1:] if argv is None else argv
     debug = "--debug" in argv
     try:
@@ -408,20 +538,31 @@ def main(argv: list[str] | None = None) -> int:
             level=logging.INFO if args.verbose else logging.WARNING,
             format="%(levelname)s %(name)s: %(message)s",
         )
-        return args.func(args)
-    except UsageError as exc:
-        if debug:
-            raise
-        print(f"tslam: error: {exc}", file=sys.stderr)
-        return 2
-    except TslamError as exc:
-        if debug:
-            raise
-        print(f"tslam: error: {exc}", file=sys.stderr)
-        return 1
+        status = args.func(args)
+        sys.stdout.flush()  # a closed pipe shows here, not at exit
+        return status
+    except BrokenPipeError:
+        _silence_stdout()
+        return 141
     except KeyboardInterrupt:
         print("tslam: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # the one place any error becomes one line
+        if debug:
+            raise
+        print(f"tslam: error: {describe(exc)}", file=sys.stderr)
+        return 2 if isinstance(exc, UsageError) else 1
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's last flush does not fail again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

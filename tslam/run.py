@@ -34,9 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from tslam import __version__, metrics, sources
-from tslam.backends.base import GridMap, make_backend
-from tslam.errors import TslamError
+from tslam import __version__, limits, metrics, sources
+from tslam.backends.base import GridMap, make_backend, resolve_backend, settings_model
+from tslam.errors import TslamError, UsageError, check_number, doing
 
 log = logging.getLogger(__name__)
 
@@ -154,10 +154,15 @@ class RunResult:
             "n_steps": int(len(self.t)),
         }
 
-    def save(self, folder: str | Path) -> Path:
+    def save(self, folder: str | Path, overwrite: bool = False) -> Path:
+        """Write the result's folder. A folder that already holds a run's files is refused
+        (:func:`check_out_folder`) unless ``overwrite``, which removes those files first, so
+        no file of the old run stays beside the new one's."""
         from tslam.logs.tum import write_tum
 
         folder = Path(folder)
+        for old in check_out_folder(folder, overwrite):
+            old.unlink()
         folder.mkdir(parents=True, exist_ok=True)
         arrays = {"t": self.t, "poses": self.poses}
         for name in ("poses_smoothed", "ground_truth", "odometry", "step_times_ms", "covariances"):
@@ -205,6 +210,34 @@ class RunResult:
         )
 
 
+#: The files a run's folder may hold (:meth:`RunResult.save`).
+RUN_FILES = (
+    "result.json",
+    "trajectories.npz",
+    "poses.tum",
+    "poses_smoothed.tum",
+    "ground_truth.tum",
+    "odometry.tum",
+    "map.npz",
+)
+
+
+def check_out_folder(folder, overwrite: bool = False) -> list[Path]:
+    """Check a run's output folder before the run: :class:`UsageError` if it is a file, or if
+    it holds a run's files and not ``overwrite``. Returns those files (for ``overwrite`` to
+    remove); other files in the folder are left alone."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"--out {folder} is a file, not a folder")
+    old = [folder / name for name in RUN_FILES if (folder / name).exists()]
+    if old and not overwrite:
+        raise UsageError(
+            f"--out {folder} holds another run ({old[0].name}); give --overwrite to replace it, "
+            "or another folder"
+        )
+    return old
+
+
 _KEEP = object()
 
 
@@ -224,6 +257,78 @@ def jsonable(obj, nonfinite=_KEEP):
     if nonfinite is not _KEEP and isinstance(obj, float) and not math.isfinite(obj):
         return nonfinite
     return obj
+
+
+def well_conditioned(covs: np.ndarray, rcond: float = 1e-12) -> np.ndarray:
+    """``covs (N, 3, 3)`` with NaN where a covariance is not positive definite to working
+    precision (smallest eigenvalue <= ``rcond`` times the largest: a cloud of 2 or 3 particles
+    spans fewer than 3 dimensions), so that NEES leaves those steps out instead of failing."""
+    covs = np.array(covs, dtype=float)
+    finite = np.all(np.isfinite(covs), axis=(1, 2))
+    ok = finite.copy()
+    if finite.any():
+        eig = np.linalg.eigvalsh(covs[finite])
+        ok[finite] = eig[:, 0] > rcond * np.maximum(eig[:, -1], 0.0)
+    covs[~ok] = np.nan
+    return covs
+
+
+def explained_metrics(evaluate, t_est, est, **kwargs) -> dict:
+    """``evaluate(t_est, est, **kwargs)`` (:func:`tslam.metrics.evaluate`), with ``undefined``:
+    for each figure that came out NaN or infinite, why (the warnings the metrics logged, or
+    what about the input makes it so). For strict JSON output, which writes those as null."""
+    import logging as logging_
+
+    class Keep(logging_.Handler):
+        def __init__(self):
+            super().__init__(logging_.WARNING)
+            self.messages: list[str] = []
+
+        def emit(self, record):
+            self.messages.append(record.getMessage())
+
+    keep = Keep()
+    metrics_log = logging_.getLogger("tslam.metrics")
+    metrics_log.addHandler(keep)
+    try:
+        out = evaluate(t_est, est, **kwargs)
+    finally:
+        metrics_log.removeHandler(keep)
+    n_poses = len(np.asarray(t_est).reshape(-1))
+    undefined = {
+        key: _why_undefined(key, value, out, keep.messages, n_poses)
+        for key, value in out.items()
+        if isinstance(value, float) and not math.isfinite(value)
+    }
+    if undefined:
+        out["undefined"] = undefined
+    return out
+
+
+def _why_undefined(key: str, value: float, out: dict, messages: list[str], n_poses: int) -> str:
+    said = [m for m in messages if m.split(":")[0].split("_")[0] in key]
+    if key.startswith("relations_"):
+        n = out.get("relations_n", 0)
+        if n == 0:
+            return "no relation matches the estimate: no pose within 0.1 s of its timestamps"
+        if "_std_" in key and n < 2:
+            return f"a standard deviation needs 2 relations; {n} matched"
+    if n_poses < 2 and key.startswith(("omega", "zeta", "E_")):
+        return (
+            f"{n_poses} pose: the alignment of one pose leaves no error, so Omega (E / E_in) "
+            "and zeta are 0 / 0, undefined; they need two poses or more"
+        )
+    if said:
+        return "; ".join(said)
+    if key.startswith("omega"):
+        if math.isinf(value):
+            return "the input's error E_in is 0, so the ratio is infinite"
+        return "the estimate's error and the input's are both 0: 0 / 0"
+    if key.startswith("zeta"):
+        return "the run is not longer than the interval T_zeta"
+    if key.startswith("nees"):
+        return "no step has a positive definite covariance"
+    return "undefined for this input"
 
 
 def default_noise_level(settings: dict) -> float:
@@ -265,13 +370,95 @@ def run(
         result.preset = record
         return result
     settings = dict(settings or {})
+    check_request(method, settings, noise_level, seed, max_steps)
     lam = default_noise_level(settings) if noise_level is None else float(noise_level)
-    src = sources.open_source(log, lam, relations, max_steps)
+    with doing(f"reading {getattr(log, 'name', None) or log}"):
+        src = sources.open_source(log, lam, relations, max_steps)
     defaults = src.context.meta.get("backend_settings", {}).get(method, {})
     settings = {**defaults, **settings}
     rng = np.random.default_rng(np.random.SeedSequence(seed))
-    backend, effective = make_backend(method, settings, src.context, rng)
+    effective = _validated(method, settings)
+    limits.check_run(method, effective, src.n_steps, f"{method} on {src.name or 'the log'}")
+    with doing(f"starting {method}"):
+        backend, effective = make_backend(method, settings, src.context, rng)
+    with doing(f"running {method} on {src.name or 'the log'}"):
+        return _run_steps(src, method, backend, effective, seed, progress)
 
+
+def _validated(method: str, settings: dict) -> dict:
+    from tslam.backends.base import validate_settings
+
+    return validate_settings(method, resolve_backend(method), settings)
+
+
+def check_request(method, settings: dict, noise_level=None, seed=0, max_steps=None) -> None:
+    """Refuse (:class:`UsageError`) what cannot be run, before anything is read: a method name
+    that is not a built-in or ``package.module:Class``, a setting that is not finite or a bool
+    where the back-end wants a number, a noise level outside [0, 1], a negative seed."""
+    check_method_name(method)
+    if noise_level is not None:
+        lam = check_number(noise_level, "noise_level")
+        if not 0.0 <= lam <= 1.0:
+            raise UsageError(f"noise_level must be in [0, 1], got {noise_level!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise UsageError(f"seed must be a non-negative integer, got {seed!r}")
+    if max_steps is not None and (
+        isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1
+    ):
+        raise UsageError(f"max_steps must be a positive integer, got {max_steps!r}")
+    check_settings(method, settings)
+
+
+def check_method_name(method) -> None:
+    """A built-in name or ``package.module:Class`` with Python identifiers only (no paths)."""
+    from tslam.backends.base import BUILTIN
+
+    if not isinstance(method, str) or not method:
+        raise UsageError(f"a method is a name or package.module:Class, got {method!r}")
+    if method in BUILTIN:
+        return
+    module, sep, attr = method.partition(":")
+    parts = module.split(".")
+    if not sep or not attr.isidentifier() or not all(p.isidentifier() for p in parts):
+        raise UsageError(
+            f"unknown method {method!r}: use one of {', '.join(BUILTIN)} or "
+            "'package.module:Class' (Python names, not a path)"
+        )
+
+
+def check_settings(method: str, settings: dict) -> None:
+    """Every number in ``settings`` finite (and below :data:`tslam.errors.MAX_MAGNITUDE`), and
+    no bool given for a setting the back-end's ``Settings`` declares as a number."""
+    model = None
+    if settings:
+        model = settings_model(resolve_backend(method))
+    for key, value in settings.items():
+        _check_finite(value, f"method {method!r}: setting {key!r}")
+        field = None if model is None else model.model_fields.get(key)
+        if isinstance(value, bool) and field is not None and not _takes_bool(field.annotation):
+            raise UsageError(f"method {method!r}: setting {key!r}: {value!r} is not a number")
+
+
+def _check_finite(value, what: str) -> None:
+    if isinstance(value, float | int) and not isinstance(value, bool):
+        check_number(value, what)
+    elif isinstance(value, list | tuple):
+        for item in value:
+            _check_finite(item, what)
+    elif isinstance(value, dict):
+        for item in value.values():
+            _check_finite(item, what)
+
+
+def _takes_bool(annotation) -> bool:
+    import typing
+
+    if annotation is bool:
+        return True
+    return any(_takes_bool(a) for a in typing.get_args(annotation))
+
+
+def _run_steps(src, method, backend, effective, seed, progress) -> RunResult:
     poses = np.empty((src.n_steps, 3))
     step_ms = np.empty(src.n_steps)
     steps = src.steps()
@@ -319,7 +506,7 @@ def run(
     }
     online = score(poses)
     if covs is not None and src.ground_truth is not None:
-        online.update(metrics.consistency(poses, covs, src.ground_truth))
+        online.update(metrics.consistency(poses, well_conditioned(covs), src.ground_truth))
     return RunResult(
         method=method,
         log=src.name,

@@ -21,7 +21,7 @@ import numpy as np
 
 from tslam import datasets, odometry
 from tslam.backends.base import RunContext, Step
-from tslam.errors import TslamError, UsageError
+from tslam.errors import FormatError, UsageError
 
 
 @dataclass
@@ -62,7 +62,7 @@ def whisker_source(
         initial = log.pose_gt[0]
     else:
         if noise_level != 1.0:
-            raise TslamError("a log without ground truth can only be run at noise_level 1")
+            raise UsageError("a log without ground truth can only be run at noise_level 1")
         model = odometry.OdometryModel.identity(log.meta.get("odometry_sigma", (0.0, 0.0, 0.0)))
         dpsi_in = log.odom_raw.copy()
         initial = np.zeros(3)
@@ -136,6 +136,9 @@ def laser_source(
     from tslam import laser
 
     config = laser.load_config() if config is None else config
+    if len(carmen_log.t) == 0:
+        where = carmen_log.meta.get("path", name or "the log")
+        raise FormatError(where, "no laser scans (FLASER or ROBOTLASER1 lines): nothing to run")
     n = len(carmen_log.t) if max_steps is None else min(max_steps, len(carmen_log.t))
     t = np.asarray(carmen_log.t[:n], dtype=float)
     odom = np.asarray(carmen_log.odom_pose[:n], dtype=float)
@@ -233,7 +236,7 @@ def open_source(
             lam = 1.0 if noise_level is None else noise_level
             return whisker_source(rosbag.read_whisker_bag(path), lam, str(log), max_steps, rel)
     if noise_level not in (None, 1.0):
-        raise TslamError("--noise-level applies to whisker logs with ground truth only")
+        raise UsageError("--noise-level applies to whisker logs with ground truth only")
     if datasets.is_rosbag(path):
         from tslam.logs import rosbag
 

@@ -57,7 +57,8 @@ from typing import Any
 import numpy as np
 import pydantic
 
-from tslam.errors import FormatError, TslamError, UsageError
+from tslam import limits
+from tslam.errors import FormatError, TslamError, UsageError, read_text
 
 log = logging.getLogger(__name__)
 
@@ -177,6 +178,23 @@ def parse_grid(items: Iterable[str]) -> dict[str, list]:
     return grid
 
 
+def _no_alias_loader():
+    """PyYAML's safe loader, refusing aliases (``*name``): a few hundred bytes of nested
+    aliases expand to billions of nodes (a "billion laughs"); a sweep file never needs them."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        def compose_node(self, parent, index):
+            if self.check_event(yaml.AliasEvent):
+                event = self.peek_event()
+                raise yaml.composer.ComposerError(
+                    None, None, "aliases (*name) are not allowed in a sweep file", event.start_mark
+                )
+            return super().compose_node(parent, index)
+
+    return Loader
+
+
 def _build_spec(data: dict, where: str) -> SweepSpec:
     try:
         return SweepSpec(**data)
@@ -196,14 +214,16 @@ def load_spec_file(path: str | Path) -> SweepSpec:
     from tslam import datasets
 
     path = Path(path)
+    text = read_text(path, "sweep file")
     try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise UsageError(f"cannot read sweep file {path}: {exc.strerror}") from None
+        data = yaml.load(text, Loader=_no_alias_loader())  # noqa: S506 (a safe loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = None if mark is None else mark.line + 1
-        raise FormatError(path, f"not valid YAML ({exc})", line) from None
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise FormatError(path, f"not valid YAML ({problem})", line) from None
+    except RecursionError:
+        raise FormatError(path, "not valid YAML (nested too deeply)") from None
     if not isinstance(data, dict):
         raise FormatError(path, "a sweep file is a YAML mapping (logs:, methods:, grid:, ...)")
     base = path.resolve().parent
@@ -250,6 +270,13 @@ def spec_from_args(args) -> SweepSpec:
     for name, option in (("logs", "--log"), ("methods", "--methods"), ("out", "--out")):
         if not data.get(name):
             raise UsageError(f"{where}: {option} is required (or give a sweep file)")
+    if args.spec and getattr(args, "out", None) is None:
+        folder = Path(args.spec).resolve().parent
+        if not Path(data["out"]).resolve().is_relative_to(folder):
+            raise UsageError(
+                f"{where}: its out: {data['out']} is outside the sweep file's folder; a sweep "
+                "file writes only inside its own folder: give --out to write elsewhere"
+            )
     return _build_spec(data, where)
 
 
@@ -382,8 +409,11 @@ def expand(spec: SweepSpec, check_logs: bool = True, unavailable: str = "error")
             if not Path(path).exists():
                 raise UsageError(f"relations file for {name!r} not found: {path}")
 
+    limits.check_runs(_count_runs(spec, grid, classes, fields), "the sweep")
+    checked: set[str] = set()
     tasks: list[RunTask] = []
-    for r in range(spec.realisations):
+    random = [m for m in spec.methods if not getattr(classes[m], "deterministic", False)]
+    for r in range(spec.realisations if random else 1):
         seed = _run_seed(spec.seed, r)
         for log_name in spec.logs:
             for method in spec.methods:
@@ -399,7 +429,7 @@ def expand(spec: SweepSpec, check_logs: bool = True, unavailable: str = "error")
                         **{k: v for k, v in params.items() if k not in RUN_KEYS},
                     }
                     if r == 0 and classes[method] is not None:
-                        validate_settings(method, classes[method], settings)
+                        _check_task(method, classes[method], settings, spec.max_steps, checked)
                     noise = params.get("noise_level")
                     identity = dict(
                         log=log_name,
@@ -421,6 +451,34 @@ def expand(spec: SweepSpec, check_logs: bool = True, unavailable: str = "error")
                         )
                     )
     return tasks
+
+
+def _count_runs(spec: SweepSpec, grid: dict, classes: dict, fields: dict) -> int:
+    """How many runs :func:`expand` makes, counted without making them."""
+    total = 0
+    for method in spec.methods:
+        points = 1
+        for key, values in grid.items():
+            if key in RUN_KEYS or (fields[method] and key in fields[method]):
+                points *= len(values)
+        once = getattr(classes[method], "deterministic", False)
+        total += (1 if once else spec.realisations) * points
+    return total * len(spec.logs)
+
+
+def _check_task(method: str, cls, settings: dict, max_steps, checked: set) -> None:
+    """Each distinct (method, settings) of a sweep: its settings valid, finite, and within the
+    memory cap (:mod:`tslam.limits`), before any run starts."""
+    from tslam.backends.base import validate_settings
+    from tslam.run import check_settings
+
+    key = json.dumps([method, settings], sort_keys=True, default=str)
+    if key in checked:
+        return
+    checked.add(key)
+    check_settings(method, settings)
+    effective = validate_settings(method, cls, settings)
+    limits.check_run(method, effective, max_steps, f"{method} with {settings or 'its defaults'}")
 
 
 # ---------------------------------------------------------------- the store
@@ -587,15 +645,26 @@ def _open_client(scheduler: str | None, n_workers: int | None):
     from distributed import Client, LocalCluster
 
     if scheduler:
+        check_scheduler_address(scheduler)
         try:
             return Client(scheduler, timeout="10s"), None
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise TslamError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     n = n_workers or os.cpu_count() or 1
     cluster = LocalCluster(
         n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
     )
     return Client(cluster), cluster
+
+
+def check_scheduler_address(address: str) -> None:
+    """A Dask scheduler address is ``[protocol://]host:port`` (``tcp://10.0.0.5:8786``)."""
+    rest = address.split("://", 1)[-1]
+    host, sep, port = rest.rpartition(":")
+    if not (sep and host and port.isdigit() and 0 < int(port) < 65536):
+        raise UsageError(
+            f"--scheduler {address!r} is not a Dask scheduler address (tcp://host:port)"
+        )
 
 
 def run_sweep(
@@ -625,6 +694,10 @@ def run_sweep(
         raise UsageError(f"stale must be 'error', 'redo' or 'keep', got {stale!r}")
     if not spec.out:
         raise UsageError("the sweep has no output folder (--out)")
+    if scheduler:
+        check_scheduler_address(scheduler)
+    if n_workers is not None and (isinstance(n_workers, bool) or n_workers < 1):
+        raise UsageError(f"workers must be at least 1, got {n_workers!r}")
     out = Path(spec.out)
     tasks = expand(spec, unavailable=unavailable)
     _prepare_folder(out, spec)

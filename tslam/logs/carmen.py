@@ -54,7 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tslam.errors import FormatError, UsageError
+from tslam.errors import MAX_MAGNITUDE, FormatError, UsageError
 
 log = logging.getLogger(__name__)
 
@@ -246,12 +246,13 @@ class _Parser:
     def numbers(self, fields, names, lineno: int, offset: int) -> list[float]:
         """``fields`` as finite floats; ``names(i)`` names field ``offset + i``.
 
-        Field numbers count from 1 after the message name. A finite sum proves every value
-        finite, which keeps the common case to one pass.
+        Field numbers count from 1 after the message name. A sum of magnitudes below
+        :data:`~tslam.errors.MAX_MAGNITUDE` proves every value finite and in range, which keeps
+        the common case to one pass.
         """
         try:
             values = list(map(float, fields))
-            if math.isfinite(sum(values)):
+            if sum(map(abs, values)) < MAX_MAGNITUDE:
                 return values
         except ValueError:
             pass
@@ -260,10 +261,15 @@ class _Parser:
                 v = float(s)
             except ValueError:
                 v = None
-            if v is None or not math.isfinite(v):
-                kind = "not a number" if v is None else "not a finite number"
+            if v is None or not abs(v) < MAX_MAGNITUDE:
+                if v is None:
+                    kind = "not a number"
+                elif not math.isfinite(v):
+                    kind = "not a finite number"
+                else:
+                    kind = f"{MAX_MAGNITUDE:g} or more in magnitude"
                 self.fail(lineno, f"field {offset + i} ({names(i)}): {s!r} is {kind}")
-        return values  # all finite; only their sum overflowed
+        return values  # all in range; only their sum was not
 
     def count(self, fields, lineno: int, name: str, n_needed: int, detail: str = ""):
         if len(fields) - 1 != n_needed:

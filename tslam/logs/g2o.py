@@ -12,6 +12,10 @@ upper triangle of its 3 x 3 information matrix (inverse covariance) in row-major
 in ``.gz``, ``.bz2`` or ``.xz`` is read and written through gzip, bzip2 or xz. Files without
 ``VERTEX_SE2`` lines (SE-Sync's ``CSAIL.g2o``, ``manhattan.g2o``) are valid: their vertices are
 the edges' end points, with no initial pose (``poses`` is NaN there).
+
+Numbers are ASCII, finite and below 1e154 in magnitude (:data:`tslam.errors.MAX_MAGNITUDE`); the
+text is UTF-8 (a bad byte is named by its line). A graph must be connected: a vertex that no edge
+reaches, or a second component, cannot be placed by the optimiser and is refused by the reader.
 """
 
 from __future__ import annotations
@@ -20,13 +24,13 @@ import bz2
 import gzip
 import io
 import lzma
-import math
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from tslam.errors import FormatError
+from tslam.errors import MAX_MAGNITUDE, FormatError, decode_utf8
 
 __all__ = [
     "PoseGraphFile",
@@ -107,10 +111,19 @@ def _numbers(path, lineno, fields, n, what):
     except ValueError:
         bad = next(f for f in fields if not _is_float(f))
         raise FormatError(path, f"{what}: {bad!r} is not a number", lineno) from None
-    if not all(map(math.isfinite, values)):
-        bad = next(f for f, v in zip(fields, values, strict=True) if not math.isfinite(v))
-        raise FormatError(path, f"{what}: {bad!r} is not a finite number", lineno)
+    if not all(map(_in_range, values)):
+        bad = next(f for f, v in zip(fields, values, strict=True) if not _in_range(v))
+        raise FormatError(
+            path, f"{what}: {bad!r} is not a finite number below {MAX_MAGNITUDE:g}", lineno
+        )
+    if not all(f.isascii() for f in fields):
+        bad = next(f for f in fields if not f.isascii())
+        raise FormatError(path, f"{what}: {bad!r} is not a number (ASCII digits)", lineno)
     return values
+
+
+def _in_range(value: float) -> bool:
+    return abs(value) < MAX_MAGNITUDE  # False for inf and NaN too
 
 
 def _is_float(text: str) -> bool:
@@ -123,6 +136,8 @@ def _is_float(text: str) -> bool:
 
 def _vertex_id(path, lineno, text, what) -> int:
     try:
+        if not (text.isascii() and text.lstrip("+-").isdigit()):
+            raise ValueError(text)
         value = int(text)
     except ValueError:
         raise FormatError(path, f"{what}: vertex id {text!r} is not an integer", lineno) from None
@@ -136,19 +151,61 @@ def read_g2o(source) -> PoseGraphFile:
 
     Raises :class:`tslam.errors.FormatError` with the line number on a malformed line (wrong
     field count, a non-number, an unknown tag, a vertex defined twice, an information matrix
-    that is not positive definite, ``FIX`` of an unknown vertex) and for a file with no edges.
+    that is not positive definite, ``FIX`` of an unknown vertex), and for a file with no edges,
+    a graph that is not connected, or a file that cannot be read (a folder, a corrupt archive,
+    a byte that is not UTF-8: with its line).
     """
     if isinstance(source, (str, Path)):
         path = Path(source)
         if not path.exists():
             raise FormatError(path, "no such file")
-        with _open_text(path, "r") as fh:
-            return _parse(fh, path)
+        opener = _COMPRESSED.get(path.suffix, open)
+        try:
+            with opener(path, "rb") as fh:
+                data = fh.read()
+        except (OSError, EOFError, lzma.LZMAError, zlib.error) as exc:
+            reason = getattr(exc, "strerror", None) or exc
+            raise FormatError(path, f"cannot read the file ({reason})") from None
+        return _parse(decode_utf8(data, path).split("\n"), path)
     return _parse(source, getattr(source, "name", "<stream>"))
+
+
+def _check_connected(path, ids, edges, vertex_lines: dict) -> None:
+    """Every vertex reachable from the first through the edges (union-find over the ids)."""
+    parent = np.arange(len(ids))
+
+    def root(k):
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    for a, b in np.searchsorted(ids, edges):
+        ra, rb = root(a), root(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    roots = np.array([root(k) for k in range(len(ids))])
+    n_components = len(np.unique(roots))
+    if n_components == 1:
+        return
+    alone = np.flatnonzero(roots != roots[0])
+    vid = int(ids[alone[0]])
+    touching = np.isin(edges, vid).any()
+    what = (
+        f"vertex {vid} is in another component than vertex {int(ids[0])}"
+        if touching
+        else f"vertex {vid} is in no edge"
+    )
+    raise FormatError(
+        path,
+        f"the pose graph is not connected ({n_components} components): {what}",
+        vertex_lines.get(vid),
+    )
 
 
 def _parse(lines, path) -> PoseGraphFile:
     vertices: dict[int, list[float]] = {}
+    vertex_lines: dict[int, int] = {}
     edges, meas, upper, fixed = [], [], [], []
     fixed_lines, edge_lines = [], []
     try:
@@ -167,6 +224,7 @@ def _parse(lines, path) -> PoseGraphFile:
                 if vid in vertices:
                     raise FormatError(path, f"VERTEX_SE2 {vid} is defined twice", lineno)
                 vertices[vid] = values
+                vertex_lines[vid] = lineno
             elif tag == "EDGE_SE2":
                 if len(rest) != 11:
                     raise FormatError(
@@ -216,6 +274,7 @@ def _parse(lines, path) -> PoseGraphFile:
         )
     edges_arr = np.asarray(edges, dtype=np.int64)
     ids = np.unique(np.concatenate([np.fromiter(vertices, dtype=np.int64), edges_arr.ravel()]))
+    _check_connected(path, ids, edges_arr, vertex_lines)
     poses = np.full((len(ids), 3), np.nan)
     for vid, values in vertices.items():
         poses[np.searchsorted(ids, vid)] = values

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tslam.errors import FormatError, TslamError
+from tslam.errors import FormatError, TslamError, read_text
 from tslam.geometry import ominus, wrap_angle
 from tslam.logs.tum import _parse_row
 
@@ -62,17 +62,15 @@ class Relations:
 def read_relations(path: str | Path) -> Relations:
     """Read a relations file (``t1 t2 x y z roll pitch yaw`` a line, ``#`` comments).
 
-    Raises :class:`FormatError` with the line number for a malformed line, and for a file
-    without any relation.
+    Raises :class:`FormatError` with the line number for a malformed line (as
+    :func:`tslam.logs.tum.read_tum`: finite ASCII numbers below 1e154, UTF-8 text), and for a
+    file without any relation or that cannot be read.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FormatError(path, f"cannot read: {exc}") from None
+    text = read_text(path, "relations file")
     rows = []
     n_3d = 0
-    for line_no, line in enumerate(text.splitlines(), start=1):
+    for line_no, line in enumerate(text.split("\n"), start=1):
         stripped = line.strip()
         if not stripped or stripped.startswith("#"):
             continue

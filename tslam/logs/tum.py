@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tslam.errors import FormatError
+from tslam.errors import MAX_MAGNITUDE, FormatError, read_text
 from tslam.geometry import from_tum, to_tum
 
 __all__ = ["read_tum", "write_tum"]
@@ -46,6 +46,14 @@ def _parse_row(path, line_no: int, text: str, names: tuple[str, ...]) -> list[fl
             ) from None
         if not np.isfinite(value):
             raise FormatError(path, f"field {name!r}: {field!r} is not finite", line=line_no)
+        if abs(value) >= MAX_MAGNITUDE:
+            raise FormatError(
+                path, f"field {name!r}: {field!r} is not below {MAX_MAGNITUDE:g}", line=line_no
+            )
+        if not field.isascii():
+            raise FormatError(
+                path, f"field {name!r}: {field!r} is not a number (ASCII digits)", line=line_no
+            )
         values.append(value)
     return values
 
@@ -56,15 +64,13 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     Returns ``(t, poses)``: timestamps ``(N,)`` in seconds and planar poses ``(N, 3)``
     ``(x, y, theta)`` (metres, radians, wrapped to [-pi, pi)). Quaternions are normalised; one
     whose norm is off 1 by more than 1 % is rejected. Raises :class:`FormatError` with the line
-    number for a malformed line, and for a file without any pose.
+    number for a malformed line (a value that is not a finite ASCII number below 1e154, a byte
+    that is not UTF-8), and for a file without any pose or that cannot be read.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FormatError(path, f"cannot read: {exc}") from None
+    text = read_text(path, "trajectory")
     rows = []
-    for line_no, line in enumerate(text.splitlines(), start=1):
+    for line_no, line in enumerate(text.split("\n"), start=1):
         stripped = line.strip()
         if not stripped or stripped.startswith("#"):
             continue

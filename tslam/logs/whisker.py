@@ -189,6 +189,38 @@ def save(log: WhiskerLog, path: str | Path) -> Path:
     return path
 
 
+def _read_member(fh, file_size: int, path, key: str) -> np.ndarray:
+    """One ``.npy`` member, its header checked against the member's size before any array is
+    allocated (a header may declare any shape)."""
+    fmt = np.lib.format
+    try:
+        version = fmt.read_magic(fh)
+        if version == (1, 0):
+            shape, fortran, dtype = fmt.read_array_header_1_0(fh)
+        elif version in ((2, 0), (3, 0)):
+            shape, fortran, dtype = fmt.read_array_header_2_0(fh)
+        else:
+            raise ValueError(f"unknown .npy version {version}")
+    except ValueError as exc:
+        _fail(path, f"array '{key}' cannot be read: {exc}")
+    if dtype.hasobject:
+        _fail(path, f"array '{key}' holds Python objects, which a whisker log never does")
+    n_items = 1
+    for extent in shape:
+        n_items *= int(extent)
+    declared = n_items * dtype.itemsize
+    held = file_size - fh.tell()
+    if declared != held:
+        _fail(
+            path,
+            f"array '{key}' declares shape {shape} of {dtype} ({declared:,} bytes) but holds "
+            f"{held:,} bytes",
+        )
+    buffer = fh.read(held)
+    order = "F" if fortran else "C"
+    return np.frombuffer(buffer, dtype=dtype).reshape(shape, order=order).copy()
+
+
 def load(path: str | Path) -> WhiskerLog:
     """Read and validate a log; any problem raises FormatError naming the file and the place."""
     path = Path(path)
@@ -202,21 +234,24 @@ def load(path: str | Path) -> WhiskerLog:
             names = {n[:-4]: n for n in zf.namelist() if n.endswith(".npy")}
             if "meta" not in names:
                 _fail(path, "not a tslam whisker log: the 'meta' document is missing")
+            from tslam import limits
+
+            sizes = sum(zf.getinfo(member).file_size for member in names.values())
+            limits.check_memory(sizes, f"reading {path}", {"its arrays": sizes})
             data = {}
             for key, member in names.items():
                 with zf.open(member) as fh:
-                    try:
-                        data[key] = np.lib.format.read_array(fh, allow_pickle=False)
-                    except ValueError as exc:
-                        _fail(path, f"array '{key}' cannot be read: {exc}")
+                    data[key] = _read_member(fh, zf.getinfo(member).file_size, path, key)
     except zipfile.BadZipFile:
         _fail(path, "not a whisker log, or truncated (not a readable .npz archive)")
     except (EOFError, OSError) as exc:
         _fail(path, f"truncated or unreadable: {exc}")
     try:
         meta = json.loads(data.pop("meta").tobytes().decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         _fail(path, f"the 'meta' document is not valid JSON ({exc})")
+    if not isinstance(meta, dict):
+        _fail(path, f"the 'meta' document is a JSON {type(meta).__name__}, not an object")
     if meta.get("format") != FORMAT_NAME:
         _fail(path, f"meta.format is {meta.get('format')!r}, expected {FORMAT_NAME!r}")
     if meta.get("version") != FORMAT_VERSION:

@@ -111,7 +111,9 @@ class WhiskerArray:
                     (
                         isinstance(value, list)
                         and len(value) == 3
-                        and all(isinstance(v, int | float) for v in value)
+                        and all(
+                            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+                        )
                     )
                     if key == "base_m"
                     else isinstance(value, int | float) and not isinstance(value, bool)
