@@ -39,6 +39,7 @@ def test_error_curves_are_min_median_max_over_realisations_averaged_over_other_k
     assert curves["min"] == [2.0, 0.5]  # mean of 1 and 3
     assert curves["median"] == [3.0, 0.6]  # mean of 2 and 4
     assert curves["max"] == [5.5, 0.7]  # mean of 6 and 5
+    assert curves["averaged"] == {"p_prior": ["0", "1"]}  # at n_particles 10; one point at 100
     fig = Figure()
     ax = fig.add_subplot()
     figures.mark_unity(ax)
@@ -135,10 +136,14 @@ def test_trajectory_figure_holds_the_run_in_register(sweep_folder, tmp_path):
     record = next(r for r in sweep.read_store(sweep_folder) if r["method"] != "dead-reckoning")
     result = run(record["log"], record["method"], record["settings"], record["noise_level"])
     fig = figures.figure_run(result, figures._arena_of(record["log"]), n_show=None)
-    (ax,) = fig.axes
+    ax, bar = fig.axes  # the map's colour bar beside it
+    assert bar.get_ylabel() == "contact probability"
     by_label = {line.get_label(): line for line in ax.get_lines()}
     np.testing.assert_array_equal(by_label["ground truth"].get_xdata(), result.ground_truth[:, 0])
-    np.testing.assert_array_equal(by_label[result.method].get_ydata(), result.poses[:, 1])
+    np.testing.assert_array_equal(
+        by_label[f"{result.method} (online)"].get_ydata(), result.poses[:, 1]
+    )
+    assert "steps drawn" not in ax.get_title()  # all of them
     assert "true arena" in by_label and len(ax.get_images()) == 1
     # a single run's folder gets its trajectory figure too
     written = figures.plot_folder(result.save(tmp_path / "one"))
@@ -148,3 +153,79 @@ def test_trajectory_figure_holds_the_run_in_register(sweep_folder, tmp_path):
 def test_plotting_something_that_is_no_result_is_a_clear_error(tmp_path):
     with pytest.raises(UsageError, match="neither a sweep folder nor a run folder"):
         figures.plot_folder(tmp_path)
+
+
+def _fake_result(n=400, grid=None, method="dead-reckoning", smoothed=False):
+    from types import SimpleNamespace
+
+    t = np.linspace(0, 2 * np.pi, n)
+    truth = np.stack([np.cos(t), np.sin(t), t], axis=1)
+    return SimpleNamespace(
+        method=method,
+        log="toy.npz",
+        noise_level=1.0,
+        metrics={"omega": 1.0},
+        map=grid,
+        ground_truth=truth,
+        poses=truth * 1.1,
+        odometry=truth * 1.1,  # dead reckoning: the estimate is the input
+        poses_smoothed=truth * 1.05 if smoothed else None,
+    )
+
+
+def test_the_input_is_drawn_dashed_above_an_estimate_that_follows_it():
+    fig = figures.figure_run(_fake_result(n=50), n_show=None)
+    by_label = {line.get_label(): line for line in fig.axes[0].get_lines()}
+    estimate, inp = by_label["dead-reckoning (online)"], by_label["input (dead reckoning)"]
+    np.testing.assert_array_equal(estimate.get_xydata(), inp.get_xydata())
+    assert inp.get_linestyle() == "--" and estimate.get_linestyle() == "-"
+    assert inp.get_zorder() > estimate.get_zorder()
+
+
+def test_a_long_run_says_that_only_its_first_and_last_steps_are_drawn():
+    fig = figures.figure_run(_fake_result(n=400, smoothed=True), n_show=100)
+    ax = fig.axes[0]
+    assert "the first and last 100 of 400 steps drawn" in ax.get_title()
+    labels = [line.get_label() for line in ax.get_lines()]
+    assert "dead-reckoning (online)" in labels and "dead-reckoning (smoothed)" in labels
+    short = figures.figure_run(_fake_result(n=250), n_show=100)  # <= 3 n_show: all drawn
+    assert "steps drawn" not in short.axes[0].get_title()
+
+
+def test_a_large_map_is_viewed_where_it_was_observed_with_a_colour_bar():
+    from tslam.backends.base import GridMap
+
+    # a 100 m x 100 m map at 0.1 m, all prior but a 3 m x 3 m patch round the circle's path
+    prob = np.full((1000, 1000), 0.3)
+    prob[485:515, 485:515] = 0.9
+    grid = GridMap(prob, np.array([-50.0, -50.0]), 0.1)
+    assert figures.observed_bounds(grid) == pytest.approx((-1.5, 1.5, -1.5, 1.5))
+    fig = figures.figure_run(_fake_result(grid=grid), n_show=None)
+    ax, bar = fig.axes
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    assert -2.0 < x0 < -1.5 and 1.5 < x1 < 2.0 and -2.0 < y0 < -1.5 and 1.5 < y1 < 2.0
+    assert bar.get_ylabel() == "contact probability"
+
+
+def test_error_figure_has_a_row_per_estimate_and_names_what_it_averaged():
+    rows = [row(1.0, 10, other=0), row(3.0, 10, other=1), row(0.5, 100, other=0)]
+    rows += [
+        {**r, "estimate": "smoothed", "metrics": {"omega": r["metrics"]["omega"] / 2}} for r in rows
+    ]
+    fig = figures.figure_error_curves(rows, ["m"], "n_particles", metrics=("omega",))
+    online, smoothed = fig.axes
+    assert (online.get_title(), smoothed.get_title()) == ("online estimate", "smoothed estimate")
+    assert list(smoothed.get_lines()[2].get_ydata()) == [1.0, 0.25]  # the medians, halved
+    assert fig.get_suptitle() == "each curve the mean over p_prior (0, 1)"
+    only_online = figures.figure_error_curves(rows[:3], ["m"], "n_particles", metrics=("omega",))
+    assert [ax.get_title() for ax in only_online.axes] == ["online estimate"]
+
+
+def test_the_legend_says_when_the_drawn_input_runs_off_the_view():
+    far = _fake_result(n=50)
+    far.odometry = far.odometry * 30  # a drift of tens of metres: the view stays on the rest
+    ax = figures.figure_run(far, n_show=None).axes[0]
+    assert ax.get_xlim()[1] < 3
+    assert "input (dead reckoning), runs off the view" in [ln.get_label() for ln in ax.get_lines()]
+    near = figures.figure_run(_fake_result(n=50), n_show=None).axes[0]
+    assert "input (dead reckoning)" in [ln.get_label() for ln in near.get_lines()]

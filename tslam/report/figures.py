@@ -6,14 +6,18 @@ nothing here touches pyplot's global state or the backend.
 
 - :func:`plot_error_curves`: an error metric against a grid key (``n_particles``, ``noise_level``,
   ...): per parameter point the minimum (dash-dot), median (solid) and maximum (dashed) over
-  realisations, then, as in the paper's Fig. 4, the mean of each over the other grid keys.
-  Unity (no improvement on the input) is a thick grey line.
+  realisations, then, as in the paper's Fig. 4, the mean of each over the other grid keys (the
+  figure names the keys it averaged over); a row of panels per estimate (online, and smoothed
+  where the methods smooth). Unity (no improvement on the input) is a thick grey line.
 - :func:`plot_omega_histogram`: the distribution of ``omega`` at the last step (``omega_last``,
   the paper's ``omega_{N_W}``) over realisations, unity marked.
 - :func:`plot_map` and :func:`plot_trajectories`: a run's final map (contact probability, white
-  to dark grey) with the ground truth (black), the method's online estimate (red; the smoothed
-  one, where there is one, dark red dotted) and the input's dead reckoning (blue), in the frame
-  they were made in: all start at the same pose (square), the ends are triangles.
+  to dark grey, with a colour bar) with the ground truth (black), the method's online estimate
+  (red; the smoothed one, where there is one, dark red dotted) and the input's dead reckoning
+  (blue, dashed, drawn on top so that it shows where an estimate follows it), in the frame they
+  were made in: all start at the same pose (square), the ends are triangles. The view is the
+  part of the map that was observed, the trajectories and the arena, not the map's whole extent;
+  where only the first and last steps are drawn, the title says so.
 - Maps at the minimum, median and maximum Omega (Fig. 5) are drawn through the alignment
   ``H^X`` of the run's trajectory onto the ground truth, for comparison across runs.
 """
@@ -32,6 +36,7 @@ from tslam.errors import UsageError
 log = logging.getLogger(__name__)
 
 UNITY = dict(color="0.6", linewidth=3.0, zorder=0)
+INPUT_LABEL = "input (dead reckoning)"
 STYLES = {"min": "-.", "median": "-", "max": "--"}
 COLOURS = (
     "tab:red",
@@ -102,7 +107,40 @@ def error_curves(rows: list[dict], x_key: str, metric: str) -> dict:
         "min": [float(np.mean([s[0] for s in by_x[x]])) for x in xs],
         "median": [float(np.mean([s[1] for s in by_x[x]])) for x in xs],
         "max": [float(np.mean([s[2] for s in by_x[x]])) for x in xs],
+        "averaged": averaged_keys(points, x_key),
     }
+
+
+def averaged_keys(points, x_key: str) -> dict[str, list]:
+    """The keys that take more than one value among the parameter points of one ``x``: what
+    :func:`error_curves` averaged over, each with its values (as text, sorted)."""
+    by_x: dict[float, dict[str, set]] = {}
+    for x, log_name, noise, others in points:
+        seen = by_x.setdefault(x, {})
+        seen.setdefault("log", set()).add(str(log_name))
+        if x_key != "noise_level":
+            seen.setdefault("noise_level", set()).add(repr(noise))
+        for key, value in others:
+            seen.setdefault(key, set()).add(value)
+    out: dict[str, set] = {}
+    for seen in by_x.values():
+        for key, values in seen.items():
+            if len(values) > 1:
+                out.setdefault(key, set()).update(values)
+    return {k: sorted(v) for k, v in out.items()}
+
+
+def describe_average(averaged: dict[str, list]) -> str:
+    """``"mean over noise_level (0.5, 1.0) and log (2 values)"``, or "" when nothing was."""
+    parts = []
+    for key, values in averaged.items():
+        shown = ", ".join(str(v).strip("'") for v in values) if len(values) <= 4 else None
+        parts.append(f"{key} ({shown})" if shown else f"{key} ({len(values)} values)")
+    if not parts:
+        return ""
+    return "each curve the mean over " + (
+        parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
+    )
 
 
 def plot_error_curves(
@@ -207,23 +245,28 @@ def plot_trajectories(
     smoothed=None,
     n_show: int | None = 100,
     label: str = "method",
-) -> None:
+) -> bool:
     """Positions of the trajectories ``(N, 3)``: ground truth black, estimate red, input blue.
 
     As in the paper's Fig. 2 only the first and last ``n_show`` samples are drawn when the run
-    is long (more than ``3 n_show``; ``None``: all); the start is a square, the ends triangles.
+    is long (more than ``3 n_show``; ``None``: all); returns True when it cut them so. The start
+    is a square, the ends triangles. The input is dashed and drawn last: an estimate that
+    follows it (dead reckoning is the input) shows between its dashes instead of hiding it.
     """
     series = [
-        (ground_truth, "black", "-", "ground truth"),
-        (odometry, "tab:blue", "-", "input"),
-        (estimate, "tab:red", "-", label),
-        (smoothed, "darkred", ":", f"{label} (smoothed)"),
+        (ground_truth, "black", "-", "ground truth", 2),
+        (estimate, "tab:red", "-", f"{label} (online)", 3),
+        (smoothed, "darkred", ":", f"{label} (smoothed)", 3),
+        (odometry, "tab:blue", "--", INPUT_LABEL, 4),
     ]
-    for poses, color, style, name in series:
+    cut = False
+    for poses, color, style, name, order in series:
         if poses is None:
             continue
         poses = np.asarray(poses, dtype=float)
-        for i, part in enumerate(_pieces(len(poses), n_show)):
+        pieces = _pieces(len(poses), n_show)
+        cut = cut or len(pieces) > 1
+        for i, part in enumerate(pieces):
             ax.plot(
                 poses[part, 0],
                 poses[part, 1],
@@ -231,12 +274,68 @@ def plot_trajectories(
                 color=color,
                 linewidth=1.0,
                 label=name if i == 0 else None,
+                zorder=order,
             )
         ax.plot(poses[0, 0], poses[0, 1], "s", color=color, markersize=6, fillstyle="none")
-        ax.plot(poses[-1, 0], poses[-1, 1], "^", color=color, markersize=7)
+        ax.plot(poses[-1, 0], poses[-1, 1], "^", color=color, markersize=7, zorder=order)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
+    return cut
+
+
+def observed_bounds(grid) -> tuple[float, float, float, float] | None:
+    """``(x0, x1, y0, y1)`` of the cells of a map that differ from its commonest value (the
+    prior: cells nothing was learnt about), or None if none does."""
+    prob = np.asarray(grid.probability)
+    values, counts = np.unique(prob, return_counts=True)
+    rows, cols = np.nonzero(prob != values[np.argmax(counts)])
+    if not len(rows):
+        return None
+    x0, _, y0, _ = grid.extent
+    r = grid.resolution
+    return (
+        x0 + cols.min() * r,
+        x0 + (cols.max() + 1) * r,
+        y0 + rows.min() * r,
+        y0 + (rows.max() + 1) * r,
+    )
+
+
+def view_content(ax, boxes, margin: float = 0.05) -> None:
+    """Limit the view to the union of ``boxes`` (``(x0, x1, y0, y1)``; None ones skipped), with
+    a ``margin`` fraction of its larger side around it."""
+    boxes = [b for b in boxes if b is not None]
+    if not boxes:
+        return
+    x0, y0 = min(b[0] for b in boxes), min(b[2] for b in boxes)
+    x1, y1 = max(b[1] for b in boxes), max(b[3] for b in boxes)
+    pad = margin * max(x1 - x0, y1 - y0, 1e-3)
+    ax.set_xlim(x0 - pad, x1 + pad)
+    ax.set_ylim(y0 - pad, y1 + pad)
+
+
+def _inside(box, ax) -> bool:
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    return box is None or (box[0] >= x0 and box[1] <= x1 and box[2] >= y0 and box[3] <= y1)
+
+
+def _poses_bounds(*trajectories) -> tuple[float, float, float, float] | None:
+    points = [np.asarray(p, float)[:, :2] for p in trajectories if p is not None and len(p)]
+    if not points:
+        return None
+    xy = np.vstack(points)
+    xy = xy[np.all(np.isfinite(xy), axis=1)]
+    if not len(xy):
+        return None
+    return (xy[:, 0].min(), xy[:, 0].max(), xy[:, 1].min(), xy[:, 1].max())
+
+
+def add_colour_bar(fig, image, ax) -> None:
+    """The map's colour bar: contact probability, 0 (free) to 1 (a surface)."""
+    bar = fig.colorbar(image, ax=ax, shrink=0.8, pad=0.02)
+    bar.set_label("contact probability", fontsize=8)
+    bar.ax.tick_params(labelsize=7)
 
 
 # ---------------------------------------------------------------- whole figures
@@ -283,26 +382,42 @@ def figure_error_curves(
     drawn = [m for m in metrics if any(_finite(r["metrics"].get(m)) for r in online)]
     if not drawn:
         return None
-    fig, axes = _figure(1, len(drawn), size=(6.4, 3.6))
-    for ax, metric in zip(axes[0], drawn, strict=True):
-        mark_unity(ax)
-        for i, method in enumerate(methods):
-            mine = [r for r in online if r["method"] == method]
-            plot_error_curves(
-                ax, mine, x_key, metric, label=method, color=COLOURS[i % len(COLOURS)]
-            )
-        xs = [row_value(r, x_key) for r in online if _finite(row_value(r, x_key))]
-        if x_key in LOG_KEYS and xs and min(xs) > 0 and max(xs) >= 4 * min(xs):
-            ax.set_xscale("log")
-        ax.set_xlabel(KEY_LABELS.get(x_key, x_key))
-        ax.set_ylabel(METRIC_LABELS.get(metric, metric))
-        handles, _ = ax.get_legend_handles_labels()
-        handles += [
-            Line2D([], [], color="black", linestyle=STYLES[stat], label=f"{stat} over realisations")
-            for stat in ("max", "median", "min")
-        ]
-        handles.append(Line2D([], [], label="unity (the input)", **UNITY))
-        ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    estimates = [
+        e
+        for e in ("online", "smoothed")
+        if any(r["estimate"] == e and _finite(r["metrics"].get(drawn[0])) for r in rows)
+    ]
+    fig, axes = _figure(len(estimates), len(drawn), size=(6.4, 3.6))
+    averaged: dict[str, set] = {}
+    for panels, estimate in zip(axes, estimates, strict=True):
+        mine_rows = [r for r in rows if r["estimate"] == estimate]
+        for ax, metric in zip(panels, drawn, strict=True):
+            mark_unity(ax)
+            for i, method in enumerate(methods):
+                mine = [r for r in mine_rows if r["method"] == method]
+                plot_error_curves(
+                    ax, mine, x_key, metric, label=method, color=COLOURS[i % len(COLOURS)]
+                )
+                for key, values in error_curves(mine, x_key, metric)["averaged"].items():
+                    averaged.setdefault(key, set()).update(values)
+            xs = [row_value(r, x_key) for r in mine_rows if _finite(row_value(r, x_key))]
+            if x_key in LOG_KEYS and xs and min(xs) > 0 and max(xs) >= 4 * min(xs):
+                ax.set_xscale("log")
+            ax.set_xlabel(KEY_LABELS.get(x_key, x_key))
+            ax.set_ylabel(METRIC_LABELS.get(metric, metric))
+            ax.set_title(f"{estimate} estimate", fontsize=9)
+            handles, _ = ax.get_legend_handles_labels()
+            handles += [
+                Line2D(
+                    [], [], color="black", linestyle=STYLES[stat], label=f"{stat} over realisations"
+                )
+                for stat in ("max", "median", "min")
+            ]
+            handles.append(Line2D([], [], label="unity (the input)", **UNITY))
+            ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    note = describe_average({k: sorted(v) for k, v in averaged.items()})
+    if note:
+        fig.suptitle(note, fontsize=9)
     return fig
 
 
@@ -346,7 +461,7 @@ def figure_omega_histograms(rows: list[dict], methods: list[str]):
             )
             n_p = {r["settings"].get("n_particles") for r in mine} - {None}
             extra = f", $N_P$ = {max(n_p)}" if n_p else ""
-            ax.set_title(f"{method}: $\\lambda$ = {level:g}{extra}", fontsize=9)
+            ax.set_title(f"{method} (online): $\\lambda$ = {level:g}{extra}", fontsize=9)
     return fig
 
 
@@ -362,11 +477,12 @@ def figure_run(result, arena=None, n_show: int | None = 100):
     """Fig. 2 (right): a run's map with its trajectories, in the frame they were made in."""
     fig, axes = _figure(1, 1, size=(7.5, 5.6))
     ax = axes[0][0]
+    image = None
     if result.map is not None:
-        plot_map(ax, result.map)
+        image = plot_map(ax, result.map)
     if arena is not None:
         plot_arena(ax, arena)
-    plot_trajectories(
+    cut = plot_trajectories(
         ax,
         result.ground_truth,
         result.poses,
@@ -375,12 +491,32 @@ def figure_run(result, arena=None, n_show: int | None = 100):
         n_show=n_show,
         label=result.method,
     )
+    # the view: what was mapped, estimated and true; the input's drift may run off it
+    shown = [
+        _poses_bounds(result.ground_truth, result.poses, result.poses_smoothed),
+        None if result.map is None else observed_bounds(result.map),
+        None if arena is None else tuple(arena.bounds),
+    ]
+    view_content(ax, shown)
+    drawn_input = (
+        None
+        if result.odometry is None
+        else [result.odometry[part] for part in _pieces(len(result.odometry), n_show)]
+    )
+    if drawn_input is not None and not _inside(_poses_bounds(*drawn_input), ax):
+        for line in ax.get_lines():
+            if line.get_label() == INPUT_LABEL:
+                line.set_label(f"{INPUT_LABEL}, runs off the view")
     omega = (result.metrics or {}).get("omega")
     title = f"{result.method} on {Path(result.log).name}, $\\lambda$ = {result.noise_level:g}"
     if _finite(omega):
-        title += f", $\\Omega$ = {omega:.3f}"
+        title += f", $\\Omega$ = {omega:.3f} (online)"
+    if cut:
+        title += f"\nthe first and last {n_show} of {len(result.poses)} steps drawn (as in the paper's Fig. 2)"
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    if image is not None:
+        add_colour_bar(fig, image, ax)
     return fig
 
 
@@ -434,6 +570,7 @@ def figure_maps(rows: list[dict], folder: Path, method: str, max_levels: int = 3
         return None
     fig, axes = _figure(len(panels), 3, size=(3.2, 3.2))
     arenas: dict[str, object] = {}
+    image = None
     for i, (level, picks) in enumerate(panels):
         for j, (name, row) in enumerate(picks):
             ax = axes[i][j]
@@ -444,7 +581,7 @@ def figure_maps(rows: list[dict], folder: Path, method: str, max_levels: int = 3
             h = None
             if result.ground_truth is not None:
                 h = geometry.align_2d(result.poses[:, :2], result.ground_truth[:, :2])
-            plot_map(ax, result.map, alignment=h)
+            image = plot_map(ax, result.map, alignment=h)
             if h is not None:
                 if result.log not in arenas:
                     arenas[result.log] = _arena_of(result.log)
@@ -456,10 +593,12 @@ def figure_maps(rows: list[dict], folder: Path, method: str, max_levels: int = 3
             )
             ax.tick_params(labelsize=6)
     fig.suptitle(
-        f"{method}: maps at min, median and max $\\Omega$, aligned onto the truth by $H^X$ "
-        "(true arena dashed)",
+        f"{method}: maps at min, median and max $\\Omega$ (online estimate), aligned onto the "
+        "truth by $H^X$ (true arena dashed)",
         fontsize=10,
     )
+    if image is not None:
+        add_colour_bar(fig, image, list(axes.ravel()))
     return fig
 
 
