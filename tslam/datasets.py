@@ -60,15 +60,31 @@ def recipe(name: str) -> dict | None:
 
     ``NAME@SEED`` (``shrewbot-arena@2014``) is ``NAME``'s recipe with the simulator seed
     ``SEED``: another realisation of the same setting (trajectory, sensor and odometry noise).
+    ``sim:WORLD:BEHAVIOUR:WHISKS[@SEED]`` is a benchmark world's log (:func:`world_recipe`).
     """
     base, sep, seed = name.partition("@")
-    if base not in SIMULATED:
+    if base.startswith("sim:"):
+        args = world_recipe(base)
+    elif base in SIMULATED:
+        args = SIMULATED[base]
+    else:
         return None
     if not sep:
-        return dict(SIMULATED[base])
+        return dict(args)
     if not seed.isdigit():
         raise UsageError(f"dataset {name!r}: the part after '@' must be a simulator seed (digits)")
-    return {**SIMULATED[base], "seed": int(seed)}
+    return {**args, "seed": int(seed)}
+
+
+def world_recipe(base: str) -> dict:
+    """The recipe of ``sim:WORLD:BEHAVIOUR:WHISKS`` (a benchmark suite's log): the shrewbot
+    array in the packaged arena or map ``WORLD``, from the world's start, seed 0 (``@SEED``
+    sets it)."""
+    parts = base.split(":")
+    if len(parts) != 4 or not parts[3].isdigit() or int(parts[3]) < 1:
+        raise UsageError(f"dataset {base!r}: a world's log is sim:WORLD:BEHAVIOUR:WHISKS")
+    _, world, behaviour, whisks = parts
+    return dict(arena=world, array="shrewbot", behaviour=behaviour, n_whisks=int(whisks), seed=0)
 
 
 def is_simulated(name: str) -> bool:

@@ -206,6 +206,33 @@ def _build_spec(data: dict, where: str) -> SweepSpec:
         raise UsageError(f"{where}: {exc}") from None
 
 
+def suite_logs(suite, where: str) -> list[str]:
+    """The logs of a benchmark suite section: every ``sim:WORLD:BEHAVIOUR:WHISKS@SEED`` of its
+    ``worlds`` x ``behaviours`` x the seeds named by ``run`` (``evaluation_seeds``, the default,
+    or ``tuning_seeds``; the two sets must not share a seed), in that order."""
+    if not isinstance(suite, dict):
+        raise UsageError(f"{where}: 'suite' must be a mapping (worlds:, behaviours:, ...)")
+    known = {"worlds", "behaviours", "whisks", "tuning_seeds", "evaluation_seeds", "run"}
+    if set(suite) - known:
+        raise UsageError(f"{where}: suite: unknown keys {sorted(set(suite) - known)}")
+    run = suite.get("run", "evaluation")
+    if run not in ("evaluation", "tuning"):
+        raise UsageError(f"{where}: suite.run must be 'evaluation' or 'tuning', got {run!r}")
+    tuning = [int(s) for s in suite.get("tuning_seeds", [])]
+    evaluation = [int(s) for s in suite.get("evaluation_seeds", [])]
+    if set(tuning) & set(evaluation):
+        raise UsageError(
+            f"{where}: suite: seeds {sorted(set(tuning) & set(evaluation))} are both tuning and "
+            "evaluation seeds"
+        )
+    seeds = evaluation if run == "evaluation" else tuning
+    worlds, behaviours = suite.get("worlds") or [], suite.get("behaviours") or []
+    if not (worlds and behaviours and seeds):
+        raise UsageError(f"{where}: suite needs worlds, behaviours and {run}_seeds")
+    whisks = int(suite.get("whisks", 2857))
+    return [f"sim:{w}:{b}:{whisks}@{s}" for w in worlds for b in behaviours for s in seeds]
+
+
 def load_spec_file(path: str | Path) -> SweepSpec:
     """A sweep spec from YAML. Relative log and relations paths are taken from the file's folder
     (a dataset name such as ``shrewbot-arena`` stays a name)."""
@@ -234,6 +261,9 @@ def load_spec_file(path: str | Path) -> SweepSpec:
             return p
         return str(base / p) if (base / p).exists() or not Path(p).exists() else p
 
+    if "suite" in data:
+        suite = data.pop("suite")
+        data["logs"] = suite_logs(suite, str(path)) + list(data.get("logs") or [])
     if isinstance(data.get("logs"), str):
         data["logs"] = [data["logs"]]
     if isinstance(data.get("methods"), str):
