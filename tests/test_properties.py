@@ -3,6 +3,7 @@ refusal to reflect, resampling that keeps each particle's weight in expectation,
 formats that read back what they write (docs/definitions.md sections 1, 5 and 7)."""
 
 import math
+import os
 
 import numpy as np
 from hypothesis import HealthCheck, assume, given, settings
@@ -14,7 +15,9 @@ from tslam.logs.g2o import PoseGraphFile, read_g2o, write_g2o
 from tslam.logs.relations import Relations, read_relations, write_relations
 from tslam.logs.tum import read_tum, write_tum
 
-FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# fewer examples under mutation testing (benchmarks/mutation/run.sh), where each mutant reruns these
+EXAMPLES = int(os.environ.get("TSLAM_HYPOTHESIS_EXAMPLES", "60"))
+FAST = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 coordinate = st.floats(-50.0, 50.0, allow_nan=False, allow_infinity=False)
 angle = st.floats(-math.pi, math.pi, exclude_max=True, allow_nan=False)
@@ -142,7 +145,7 @@ weights = hnp.arrays(
 ).filter(lambda w: w.sum() > 1e-6)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=max(5, EXAMPLES // 3), deadline=None)
 @given(weights)
 def test_every_scheme_copies_each_particle_n_w_times_in_expectation(w):
     n, grid = len(w), 1000
