@@ -521,6 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_demo,
         commands.add_list,
         commands.add_settings,
+        commands.add_animate,
     ):
         add(sub)
     return parser

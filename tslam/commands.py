@@ -101,3 +101,34 @@ def prepare_logs(logs, progress: bool) -> None:
     for name in logs or []:
         if isinstance(name, str) and datasets.is_simulated(name):
             datasets.simulated_path(name, progress=progress)
+
+
+# ---------------------------------------------------------------- animate
+def add_animate(sub) -> None:
+    p = sub.add_parser(
+        "animate",
+        help="an animation of a saved run (GIF, or MP4 with ffmpeg), step by step",
+        description="Each frame one step of the run: the true, estimated and input paths so "
+        "far, the contacts of that step and every contact so far at the estimated pose.",
+    )
+    p.add_argument("dir", help="a run folder (tslam run --out)")
+    p.add_argument("--out", required=True, help="the animation to write (.gif or .mp4)")
+    p.add_argument("--frames", type=int, default=200, help="at most this many frames")
+    p.add_argument("--fps", type=int, default=15, help="frames per second")
+    p.add_argument(
+        "--no-contacts", action="store_true", help="do not read the log again for its contacts"
+    )
+    p.set_defaults(func=_cmd_animate)
+
+
+def _cmd_animate(args) -> int:
+    from tslam.errors import UsageError
+    from tslam.report import animation
+
+    if args.frames < 1 or args.fps < 1:
+        raise UsageError("--frames and --fps must be at least 1")
+    path = animation.animate(
+        args.dir, args.out, max_frames=args.frames, fps=args.fps, with_contacts=not args.no_contacts
+    )
+    print(f"wrote {path}")
+    return 0
