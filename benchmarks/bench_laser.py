@@ -1,16 +1,23 @@
-"""Laser benchmark: dead reckoning, scan matching, ``pf`` and ``graph`` on a CARMEN log, scored on
-its reference relations (Kümmerle et al. 2009).
+"""Real-log benchmark: dead reckoning, scan matching, ``pf`` and ``graph`` on CARMEN logs, each
+scored on its reference relations (Kümmerle et al. 2009) where it has them, and on every log by
+what needs no reference: the loop closures found, accepted and rejected (and why), their
+residuals after smoothing, and the map's free-space contradiction (``tslam.scan_consistency``).
 
-    .venv/bin/python benchmarks/bench_intel.py                 # the full Intel log
-    .venv/bin/python benchmarks/bench_intel.py --log my.clf --relations my.relations
+    .venv/bin/python benchmarks/bench_laser.py                       # intel, mit-csail, fr-clinic
+    .venv/bin/python benchmarks/bench_laser.py --log my.clf other.clf.bz2
 
-Each method runs in its own process pinned to one core (so ``peak_rss_mb`` is that method's
-own and the time is one core's), with the settings of ``tslam/data/config/laser.yaml`` (or
-``--config``). Writes ``benchmarks/results/bench_<name>.json`` (per method: translational and
-rotational relation errors, mean and std, absolute and squared; total time; ms per step; peak
-memory; the effective settings), ``bench_<name>.md`` (the table) and ``bench_<name>_maps.png``
-(every scan's beam ends placed with each method's poses). The run folders go to
-``benchmarks/results/runs_<name>/<method>/``. Nothing here is specific to the Intel log.
+A log is a path or a shipped name; its relations are the file beside it (``my.relations`` for
+``my.clf.bz2``) or the shipped ones. Each method runs in its own process pinned to one core (so
+``peak_rss_mb`` is that method's own and the time is one core's), with the settings of
+``tslam/data/config/laser.yaml`` (or ``--config``). Writes into ``benchmarks/results`` (or
+``--out``): ``bench_<name>.json`` (per log and method: the relation errors, mean and std,
+absolute and squared; the loops; the contradiction; CPU and wall time; ms per step; peak
+memory; the effective settings), ``bench_<name>.md`` (the tables) and, per log,
+``bench_<name>_<log>_maps.png`` (every scan's beam ends placed with each method's poses, zoomed
+to the map) and ``bench_<name>_<log>_backend_maps.png`` (the back-ends' own maps); ``<name>``
+is ``laser`` for several logs, else the log's. The run folders go to ``out/bench_<log>_runs/``.
+Tuning and evaluation: every laser setting was chosen on Intel; the other logs only check them
+(``docs/real_data.md``).
 """
 
 from __future__ import annotations
@@ -28,6 +35,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
 METHODS = ("dead-reckoning", "scan-matching", "pf", "graph")
+#: The logs of the default run: Intel (the tuning log, with relations) and two check logs.
+DEFAULT_LOGS = ("intel", "mit-csail", "fr-clinic")
 #: Methods whose result depends on the seed.
 STOCHASTIC = ("pf",)
 ONE_THREAD = dict(
@@ -96,62 +105,133 @@ def _child(args) -> int:
     return 0
 
 
-def _row(result) -> dict:
+def _row(result, scans=None) -> dict:
+    """A method's figures: relation errors (NaN without relations), loops, timing, memory and,
+    given the log's ``scans``, the free-space contradiction of its poses."""
     m = result.metrics_smoothed if result.metrics_smoothed is not None else result.metrics
     row = {
         "trajectory": "smoothed" if result.metrics_smoothed is not None else "online",
-        "relations_n": m["relations_n"],
-        "relations_skipped": m["relations_skipped"],
+        "relations_n": m.get("relations_n", 0),
+        "relations_skipped": m.get("relations_skipped", 0),
     }
     for part, unit in (("trans", "m"), ("rot", "rad")):
+        for stat in ("mean", "std", "max"):
+            row[f"{part}_abs_{stat}_{unit}"] = _number(m.get(f"relations_{part}_abs_{stat}_{unit}"))
         for stat in ("mean", "std"):
-            row[f"{part}_abs_{stat}_{unit}"] = m[f"relations_{part}_abs_{stat}_{unit}"]
-            row[f"{part}_sq_{stat}_{unit}2"] = m[f"relations_{part}_sq_{stat}_{unit}2"]
+            row[f"{part}_sq_{stat}_{unit}2"] = _number(m.get(f"relations_{part}_sq_{stat}_{unit}2"))
     if result.metrics_smoothed is not None:
-        row["online_trans_abs_mean_m"] = result.metrics["relations_trans_abs_mean_m"]
+        row["online_trans_abs_mean_m"] = _number(result.metrics.get("relations_trans_abs_mean_m"))
     row["total_s"] = result.timing["total_s"]
     row["cpu_s"] = result.timing.get("cpu_s", float("nan"))
     row["ms_per_step_median"] = result.timing["ms_per_step_median"]
     row["ms_per_step_p95"] = result.timing["ms_per_step_p95"]
     row["smoothing_s"] = result.timing["smoothing_s"]
     row["peak_rss_mb"] = result.peak_rss_mb
+    row |= loop_figures(result)
+    if scans is not None:
+        row["contradiction"] = contradiction(scans, _poses(result))
     row["settings"] = result.settings
     row["diagnostics"] = result.diagnostics
     return row
 
 
+def _number(value) -> float:
+    return float("nan") if value is None else float(value)
+
+
+def _poses(result):
+    return result.poses_smoothed if result.poses_smoothed is not None else result.poses
+
+
+def loop_figures(result) -> dict:
+    """The graph's loops: tried, added, rejected (by reason), and the added loops' residuals
+    at the output poses (translation m, rotation rad: how far the map bent them)."""
+    d = result.diagnostics or {}
+    if "loops" not in d:
+        return {}
+    from tslam import geometry
+
+    poses = _poses(result)
+    res_t, res_r = [], []
+    for lp in d["loops"]:
+        if lp["status"] == "added":
+            e = geometry.ominus(
+                geometry.ominus(poses[lp["k"]], poses[lp["j"]]), np.asarray(lp["z"])
+            )
+            res_t.append(float(np.hypot(e[0], e[1])))
+            res_r.append(abs(float(e[2])))
+    return {
+        "loops_tried": d.get("n_matches", len(d["loops"])),
+        "loops_added": d.get("loops_added", 0),
+        "loops_rejected": d.get("loops_rejected", 0),
+        "loops_rejected_by": d.get("rejected_by", {}),
+        "loop_residual_median_m": float(np.median(res_t)) if res_t else float("nan"),
+        "loop_residual_max_m": float(np.max(res_t)) if res_t else float("nan"),
+        "loop_residual_max_rad": float(np.max(res_r)) if res_r else float("nan"),
+    }
+
+
+def contradiction(scans, poses) -> float:
+    """``tslam.scan_consistency.free_space_contradiction`` of the log's scans at ``poses``."""
+    from tslam import scan_consistency
+
+    laser_poses = scan_consistency.laser_world_poses(poses, scans.laser_in_robot[: len(poses)])
+    n = len(poses)
+    return scan_consistency.free_space_contradiction(
+        scans.ends[:n], scans.returned[:n], laser_poses
+    )
+
+
+def _cell(value, fmt: str, scale: float = 1.0) -> str:
+    return "–" if value is None or not np.isfinite(value) else format(value * scale, fmt)
+
+
 def table(summary: dict) -> str:
-    """The Markdown table of a benchmark summary."""
+    """The Markdown table of one log's summary."""
     deg = 180.0 / np.pi
+    scored = summary["n_relations"] > 0
     lines = [
-        f"Relations of `{summary['log']}` ({summary['n_steps']} scans, "
-        f"{summary['n_relations']} relations); "
+        f"`{summary['log']}`: {summary['n_steps']} scans, "
+        + (f"{summary['n_relations']} relations" if scored else "no relations")
+        + "; "
         + (
             "each method in its own process on one core"
             if summary.get("isolated", True)
             else "methods in one process"
         )
-        + f", {summary['host_note']}.",
+        + f", {summary['host_note']}. Contradiction: the share of beam ends where as many "
+        "beams passed (tslam.scan_consistency; lower is more consistent).",
         "",
-        "| method | trans. abs (m) | trans. sq (m²) | rot. abs (deg) | rot. sq (deg²) "
-        "| total (s) | CPU (s) | ms/scan (median) | peak RSS (MB) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| method | trans. abs (m) | trans. max (m) | trans. sq (m²) | rot. abs (deg) "
+        "| contradiction | loops added / tried | loop residual median / max (m) "
+        "| CPU (s) | ms/scan (median) | peak RSS (MB) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for method, r in summary["methods"].items():
         name = method + (" (smoothed)" if r["trajectory"] == "smoothed" else "")
-        lines.append(
-            f"| {name} | {r['trans_abs_mean_m']:.4f} ± {r['trans_abs_std_m']:.4f} "
-            f"| {r['trans_sq_mean_m2']:.4f} ± {r['trans_sq_std_m2']:.4f} "
-            f"| {r['rot_abs_mean_rad'] * deg:.3f} ± {r['rot_abs_std_rad'] * deg:.3f} "
-            f"| {r['rot_sq_mean_rad2'] * deg**2:.3f} ± {r['rot_sq_std_rad2'] * deg**2:.3f} "
-            f"| {r['total_s']:.1f} | {r['cpu_s']:.1f} | {r['ms_per_step_median']:.2f} "
-            f"| {r['peak_rss_mb']:.0f} |"
+        loops = f"{r['loops_added']} / {r['loops_tried']}" if "loops_added" in r else "–"
+        resid = (
+            f"{_cell(r['loop_residual_median_m'], '.3f')} / {_cell(r['loop_residual_max_m'], '.3f')}"
+            if "loops_added" in r
+            else "–"
         )
+        lines.append(
+            f"| {name} | {_cell(r['trans_abs_mean_m'], '.4f')} ± {_cell(r['trans_abs_std_m'], '.4f')} "
+            f"| {_cell(r['trans_abs_max_m'], '.3f')} "
+            f"| {_cell(r['trans_sq_mean_m2'], '.4f')} ± {_cell(r['trans_sq_std_m2'], '.4f')} "
+            f"| {_cell(r['rot_abs_mean_rad'], '.3f', deg)} ± {_cell(r['rot_abs_std_rad'], '.3f', deg)} "
+            f"| {_cell(r.get('contradiction'), '.3f')} | {loops} | {resid} "
+            f"| {r['cpu_s']:.1f} | {r['ms_per_step_median']:.2f} | {r['peak_rss_mb']:.0f} |"
+        )
+    for method, r in summary["methods"].items():
+        if "loops_rejected_by" in r and r["loops_rejected_by"]:
+            why = ", ".join(f"{k} {v}" for k, v in sorted(r["loops_rejected_by"].items()))
+            lines += ["", f"{method}: loops rejected by {why}."]
     for method, r in summary["methods"].items():
         if len(r.get("seeds", [])) > 1:
             each = ", ".join(
-                f"seed {x['seed']}: {x['trans_abs_mean_m']:.4f} ± {x['trans_abs_std_m']:.4f} m "
-                f"({x['total_s']:.0f} s, CPU {x['cpu_s']:.0f} s)"
+                f"seed {x['seed']}: {_cell(x['trans_abs_mean_m'], '.4f')} m, "
+                f"contradiction {_cell(x.get('contradiction'), '.3f')} (CPU {x['cpu_s']:.0f} s)"
                 for x in r["seeds"]
             )
             lines += ["", f"{method} is stochastic; the row is its median run of: {each}."]
@@ -207,10 +287,11 @@ def figure(scans, results: dict, path: Path, title: str) -> Path:
         )
         ax.plot(poses[:, 0], poses[:, 1], lw=0.4, color="tab:red", alpha=0.6)
         row = _row(res)
-        ax.set_title(
-            f"{method}: {row['trans_abs_mean_m']:.3f} ± {row['trans_abs_std_m']:.3f} m, "
-            f"{row['total_s']:.0f} s"
+        scored = np.isfinite(row["trans_abs_mean_m"])
+        error = (
+            f"{row['trans_abs_mean_m']:.3f} ± {row['trans_abs_std_m']:.3f} m, " if scored else ""
         )
+        ax.set_title(f"{method}: {error}CPU {row['cpu_s']:.0f} s")
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
@@ -274,11 +355,23 @@ def bench(
     its own process pinned to one core (its own peak memory and one core's time); without, in
     this process (quicker to start; memory is then the process's peak so far). Stochastic
     methods (``pf``) run with ``n_seeds`` seeds from ``seed``; their row is the median run."""
-    from tslam.run import RunResult
+    from tslam import datasets, laser, sources
+    from tslam.logs import carmen
+    from tslam.logs import relations as relations_io
+    from tslam.run import RunResult, jsonable
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    name = name or Path(str(log)).name.split(".")[0]
+    name = name or log_name(log)
+    path, shipped = datasets.resolve(log)
+    rel_path = relations if relations is not None else shipped
+    clog = carmen.read_carmen(path)
+    cfg = laser.load_config(config)
+    rel = relations_io.read_relations(rel_path) if rel_path is not None else None
+    src = sources.laser_source(clog, str(log), rel, max_steps, config=cfg)
+    scans = laser.Scans(clog, cfg.front_end, src.n_steps)
+    # a stochastic method's row is its median run: by relation error, else by contradiction
+    rank = "trans_abs_mean_m" if rel is not None else "contradiction"
     results = {}
     wall = {}
     # run folders (tens of MB) go beside the results, or to the ignored out/ for the defaults
@@ -308,36 +401,20 @@ def bench(
             else:
                 run_one(log, method, run_dir, relations, config, max_steps, sd)
             res = RunResult.load(run_dir)
-            runs.append((sd, res, time.perf_counter() - t0))
+            row = _row(res, scans)
+            runs.append((sd, res, time.perf_counter() - t0, row))
             if progress:
-                r = _row(res)
                 print(
-                    f"{method:>15} seed {sd}: {r['trans_abs_mean_m']:.4f} ± "
-                    f"{r['trans_abs_std_m']:.4f} m, {r['rot_abs_mean_rad']:.4f} rad, "
-                    f"{r['total_s']:.1f} s, {r['peak_rss_mb']:.0f} MB"
+                    f"{name}: {method:>15} seed {sd}: {_cell(row['trans_abs_mean_m'], '.4f')} m, "
+                    f"contradiction {row['contradiction']:.3f}, CPU {row['cpu_s']:.1f} s, "
+                    f"{row['peak_rss_mb']:.0f} MB"
                 )
-        # the method's row and figure: its median run over the seeds (the only run, mostly)
-        order = sorted(runs, key=lambda r: _row(r[1])["trans_abs_mean_m"])
-        _, results[method], wall[method] = order[(len(order) - 1) // 2]
+        order = sorted(runs, key=lambda r: r[3][rank])
+        _, results[method], wall[method], _ = order[(len(order) - 1) // 2]
         per_seed[method] = [
-            {
-                "seed": sd,
-                **{k: v for k, v in _row(res).items() if k not in ("settings", "diagnostics")},
-            }
-            for sd, res, _ in runs
+            {"seed": sd, **{k: v for k, v in row.items() if k not in ("settings", "diagnostics")}}
+            for sd, _, _, row in runs
         ]
-    from tslam import datasets, laser, sources
-    from tslam.logs import carmen
-    from tslam.logs import relations as relations_io
-    from tslam.run import jsonable
-
-    path, shipped = datasets.resolve(log)
-    rel_path = relations if relations is not None else shipped
-    clog = carmen.read_carmen(path)
-    cfg = laser.load_config(config)
-    rel = relations_io.read_relations(rel_path) if rel_path is not None else None
-    src = sources.laser_source(clog, str(log), rel, max_steps, config=cfg)
-    scans = laser.Scans(clog, cfg.front_end, src.n_steps)
     load = os.getloadavg()[0]
     summary = {
         "name": name,
@@ -351,7 +428,7 @@ def bench(
         "methods": {},
     }
     for method, res in results.items():
-        summary["methods"][method] = _row(res) | {
+        summary["methods"][method] = _row(res, scans) | {
             "wall_s_with_loading": wall[method],
             "seed": int(res.seed),
             "seeds": per_seed[method],
@@ -364,7 +441,8 @@ def bench(
         scans,
         results,
         out_dir / f"bench_{name}_maps.png",
-        f"{name}: beam ends placed by each method",
+        f"{name}: every scan's beam ends placed by each method (the output poses: smoothed "
+        "where the method smooths), zoomed to the map",
     )
     backend_map_figure(
         results, out_dir / f"bench_{name}_backend_maps.png", f"{name}: the back-ends' own maps"
@@ -372,35 +450,77 @@ def bench(
     return json.loads(json.dumps(jsonable(summary, nonfinite=None)))
 
 
+def log_name(log) -> str:
+    """A short name for a log: ``fr-clinic_robotlaser`` for ``.../fr-clinic_robotlaser.clf.bz2``."""
+    return Path(str(log)).name.split(".")[0]
+
+
+def overview(summaries: list[dict]) -> str:
+    """One row per log and method: the figures that compare across buildings."""
+    lines = [
+        "| log | method | trans. abs (m) | trans. max (m) | contradiction | loops added / tried "
+        "| CPU (s) | peak RSS (MB) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for summary in summaries:
+        for method, r in summary["methods"].items():
+            loops = f"{r['loops_added']} / {r['loops_tried']}" if "loops_added" in r else "–"
+            lines.append(
+                f"| {summary['name']} | {method} | {_cell(r['trans_abs_mean_m'], '.4f')} "
+                f"| {_cell(r['trans_abs_max_m'], '.3f')} | {_cell(r.get('contradiction'), '.3f')} "
+                f"| {loops} | {r['cpu_s']:.1f} | {r['peak_rss_mb']:.0f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--log", default="intel", help="a CARMEN log or a dataset name (default intel)")
-    p.add_argument("--relations", help="its relations file (default: the one beside it)")
+    p.add_argument(
+        "--log", nargs="+", default=list(DEFAULT_LOGS),
+        help="CARMEN logs or dataset names (default: %(default)s)",
+    )  # fmt: skip
+    p.add_argument("--relations", help="one log's relations file (default: the one beside it)")
     p.add_argument("--config", help="a laser configuration (default: the packaged laser.yaml)")
-    p.add_argument("--methods", default=",".join(METHODS))
-    p.add_argument("--max-steps", type=int)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--seeds", type=int, default=3, help="seeds of the particle filter")
+    p.add_argument("--methods", default=",".join(METHODS), help="(default: %(default)s)")
+    p.add_argument("--max-steps", type=int, help="only the first scans of each log")
+    p.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
+    p.add_argument(
+        "--seeds", type=int, default=3, help="seeds of the particle filter (default: %(default)s)"
+    )
     p.add_argument("--out", help="results folder (default benchmarks/results)")
-    p.add_argument("--name", help="result name (default: the log's)")
+    p.add_argument("--name", help="result name (default: laser for several logs, else the log's)")
     p.add_argument("--single", help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     if args.single:
+        args.log = args.log[0]
         return _child(args)
-    summary = bench(
-        args.log,
-        args.relations,
-        tuple(args.methods.split(",")),
-        args.config,
-        Path(args.out) if args.out else RESULTS,
-        args.name,
-        args.max_steps,
-        args.seed,
-        progress=not args.quiet,
-        n_seeds=args.seeds,
-    )
-    print(table(summary))
+    if args.relations is not None and len(args.log) > 1:
+        p.error("--relations names one log's relations: give one --log")
+    out = Path(args.out) if args.out else RESULTS
+    summaries = []
+    for log in args.log:
+        summaries.append(
+            bench(
+                log,
+                args.relations,
+                tuple(args.methods.split(",")),
+                args.config,
+                out,
+                None if len(args.log) > 1 else args.name,
+                args.max_steps,
+                args.seed,
+                progress=not args.quiet,
+                n_seeds=args.seeds,
+            )
+        )
+        print(table(summaries[-1]))
+    if len(args.log) > 1:
+        name = args.name or "laser"
+        (out / f"bench_{name}.json").write_text(json.dumps(summaries, indent=2) + "\n")
+        text = "\n".join([overview(summaries), *(table(sm) for sm in summaries)])
+        (out / f"bench_{name}.md").write_text(text)
+        print(overview(summaries))
     return 0
 
 

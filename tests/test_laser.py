@@ -270,7 +270,7 @@ def test_scan_odometry_beats_the_odometry_on_the_synthetic_log(synthetic):
 # ---------------------------------------------------------------- the whole pipeline
 def load_bench():
     spec = importlib.util.spec_from_file_location(
-        "bench_intel", REPO / "benchmarks" / "bench_intel.py"
+        "bench_laser", REPO / "benchmarks" / "bench_laser.py"
     )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

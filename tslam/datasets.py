@@ -45,9 +45,11 @@ SIMULATED = {
     ),
 }
 
-#: Real logs shipped in datasets/: name -> (log file, relations file).
+#: Real logs shipped in datasets/: name -> (log file, relations file or None).
 REAL = {
     "intel": ("intel.clf.bz2", "intel.relations"),
+    "mit-csail": ("mit-csail.clf.bz2", None),
+    "fr-clinic": ("fr-clinic_robotlaser.clf.bz2", None),
 }
 
 
@@ -146,7 +148,7 @@ def resolve(name_or_path: str | Path, progress: bool = False) -> tuple[Path, Pat
         return simulated_path(key, progress), None
     if key in REAL:
         log_file, rel_file = REAL[key]
-        return REPO_DATASETS / log_file, REPO_DATASETS / rel_file
+        return REPO_DATASETS / log_file, None if rel_file is None else REPO_DATASETS / rel_file
     path = Path(name_or_path)
     if not path.exists():
         names = ", ".join(list(SIMULATED) + list(REAL))

@@ -121,6 +121,12 @@ class Settings(pydantic.BaseModel):
     far_gap: int = pydantic.Field(200, ge=1, description="loops this long are 'far'")
     near_m: float = pydantic.Field(0.15, ge=0, description="submaps this close overlap")
     candidate_chi2: float = pydantic.Field(9.21, gt=0, description="2-dof position gate")
+    overlap_reach_m: float | None = pydantic.Field(
+        None,
+        gt=0,
+        description="keyframes farther apart (estimated) than this plus the largest search "
+        "window cannot be brought to overlap: not candidates (None: no such gate)",
+    )
     max_candidates: int = pydantic.Field(3, ge=0, description="matches per keyframe")
     search_sigmas: float = pydantic.Field(3.0, gt=0)
     search_xy_min_m: float = pydantic.Field(0.05, gt=0)
@@ -366,6 +372,10 @@ class PoseGraph:
         cov_old = np.asarray(self._kf_cov_world)[:n_old][ok]
         cov = cov_old + _world_position_covariance(here, kf.covariance) + s.near_m**2 * np.eye(2)
         d2 = np.einsum("na,na->n", dp, np.linalg.solve(cov, dp[..., None])[..., 0])
+        if s.overlap_reach_m is not None:
+            # where no search can bring the two together, the gate's probability is moot
+            far = np.hypot(dp[:, 0], dp[:, 1]) > s.overlap_reach_m + s.search_xy_max_m
+            d2[far] = np.inf
         keep = np.flatnonzero(d2 <= s.candidate_chi2)
         # then on the tighter odometry covariance of recent ones
         tight = []
