@@ -196,6 +196,7 @@ def _add_metrics(sub):
         "--zeta-interval", type=_finite(above=0.0), default=1800.0, help="T_zeta, seconds (> 0)"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    commands.add_pose_error_options(p)
     p.set_defaults(func=_cmd_metrics)
 
 
@@ -222,6 +223,7 @@ def _cmd_metrics(args) -> int:
             relations=rel,
             zeta_interval_s=args.zeta_interval,
         )
+        out.update(commands.pose_error_report(args, (t_est, est), ref))
     reasons: dict[str, list[str]] = {}
     for key, why in out.get("undefined", {}).items():
         reasons.setdefault(why, []).append(key)

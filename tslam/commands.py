@@ -132,3 +132,77 @@ def _cmd_animate(args) -> int:
     )
     print(f"wrote {path}")
     return 0
+
+
+# ---------------------------------------------------------------- metrics: APE / RPE
+def add_pose_error_options(p) -> None:
+    """``tslam metrics``' evo-style options: APE and RPE of --est against --ref."""
+    from tslam import pose_errors
+
+    g = p.add_argument_group("APE and RPE against --ref (evo's statistics, planar)")
+    g.add_argument("--ape", action="store_true", help="absolute pose error")
+    g.add_argument("--rpe", action="store_true", help="relative pose error")
+    g.add_argument(
+        "--align",
+        choices=pose_errors.ALIGNMENTS,
+        default="se2",
+        help="APE: align the estimate by a rotation and a translation (never a reflection), "
+        "with a scale too, or not at all",
+    )
+    g.add_argument(
+        "--relation",
+        choices=pose_errors.RELATIONS,
+        default="translation",
+        help="the error's translation norm (m) or its angle (rad)",
+    )
+    g.add_argument("--delta", type=float, default=1.0, help="RPE: the pairs' distance apart")
+    g.add_argument(
+        "--delta-unit",
+        choices=pose_errors.DELTA_UNITS,
+        default="frames",
+        help="RPE: delta in frames or in metres travelled",
+    )
+    g.add_argument("--all-pairs", action="store_true", help="RPE: a pair from every pose")
+    g.add_argument(
+        "--max-dt", type=float, default=0.01, help="largest time difference of associated poses, s"
+    )
+    g.add_argument("--plot", help="draw the errors along the trajectory into this PNG")
+
+
+def pose_error_report(args, est, ref) -> dict:
+    """``ape_<statistic>``, ``rpe_<statistic>`` (evo's names) and their counts for --ape and
+    --rpe; ``{}`` when neither is asked. ``est`` and ``ref`` are ``(t, poses)``."""
+    from tslam import pose_errors
+    from tslam.errors import UsageError
+
+    if not (args.ape or args.rpe or args.plot):
+        return {}
+    if ref is None:
+        raise UsageError("--ape, --rpe and --plot need --ref")
+    ref_poses, est_poses, t = pose_errors.associate(*ref, *est, max_dt=args.max_dt)
+    out: dict = {}
+    ape_errors = rpe_errors = pairs = None
+    if args.ape or args.plot:
+        ape_errors = pose_errors.ape(ref_poses, est_poses, args.align, args.relation)
+        out.update({f"ape_{k}": v for k, v in pose_errors.statistics(ape_errors).items()})
+        out.update(ape_n=int(ape_errors.size), ape_alignment=args.align)
+    if args.rpe or args.plot:
+        rpe_errors, pairs = pose_errors.rpe(
+            ref_poses, est_poses, args.delta, args.delta_unit, args.all_pairs, args.relation
+        )
+        out.update({f"rpe_{k}": v for k, v in pose_errors.statistics(rpe_errors).items()})
+        out["rpe_n"] = int(rpe_errors.size)
+    if args.plot:
+        from tslam.report import figures
+
+        moved = pose_errors.align(ref_poses, est_poses, args.align)
+        fig = figures.figure_pose_errors(
+            t, ref_poses, moved, ape_errors, t[pairs[:, 1]], rpe_errors, args.relation
+        )
+        fig.savefig(args.plot, dpi=110)
+        out["plot"] = args.plot
+    if not args.ape:
+        out = {k: v for k, v in out.items() if not k.startswith("ape_")}
+    if not args.rpe:
+        out = {k: v for k, v in out.items() if not k.startswith("rpe_")}
+    return out

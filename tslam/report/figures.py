@@ -661,3 +661,33 @@ def plot_folder(folder: str | Path, out: str | Path | None = None) -> list[Path]
         if fig is not None:
             written.append(_save(fig, out / f"maps_{slug[method]}.png"))
     return written
+
+
+def figure_pose_errors(t, ref, est, ape_errors, t_rpe, rpe_errors, relation="translation"):
+    """``tslam metrics --plot``: the reference (black) and the aligned estimate coloured by its
+    APE, with a colour bar; beside it the APE and the RPE (at each pair's end) against time."""
+    fig, axes = _figure(1, 2, size=(5.6, 4.4))
+    left, right = axes[0]
+    unit = "m" if relation == "translation" else "rad"
+    left.plot(ref[:, 0], ref[:, 1], "-", color="black", linewidth=0.8, label="reference")
+    if ape_errors is not None:
+        dots = left.scatter(
+            est[:, 0], est[:, 1], c=ape_errors, s=2, cmap="viridis", label="estimate"
+        )
+        bar = fig.colorbar(dots, ax=left, shrink=0.8)
+        bar.set_label(f"APE [{unit}]", fontsize=8)
+        right.plot(t, ape_errors, "-", color="tab:red", linewidth=0.8, label="APE")
+    if rpe_errors is not None:
+        right.plot(
+            t_rpe, rpe_errors, ".", color="tab:blue", markersize=2, label="RPE (at the pair's end)"
+        )
+    left.set_aspect("equal")
+    left.set_xlabel("x [m]")
+    left.set_ylabel("y [m]")
+    left.set_title("the estimate aligned onto the reference", fontsize=9)
+    left.legend(fontsize=7)
+    right.set_xlabel("t [s]")
+    right.set_ylabel(f"{relation} error [{unit}]")
+    right.set_title(f"{relation} errors along the run", fontsize=9)
+    right.legend(fontsize=7)
+    return fig
