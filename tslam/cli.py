@@ -473,6 +473,31 @@ def _check_table_metrics(folder, wanted: list[str]) -> None:
         )
 
 
+def _add_leaderboard(sub):
+    p = sub.add_parser("leaderboard", help="a suite's leaderboard: per world and across worlds")
+    p.add_argument("dir", help="a sweep folder (tslam bench SUITE.yaml --out DIR)")
+    p.add_argument("--format", choices=["md", "latex", "csv"], default="md")
+    p.add_argument("--out", help="write the tables to this file (else print them)")
+    p.add_argument("--figure", help="write a figure of Omega per world to this PNG")
+    p.add_argument("--no-timing", action="store_true", help="leave out time per whisk and memory")
+    p.set_defaults(func=_cmd_leaderboard)
+
+
+def _cmd_leaderboard(args) -> int:
+    from tslam.report import leaderboard
+
+    with doing(f"reading {args.dir}"):
+        text = leaderboard.leaderboard_text(args.dir, args.format, timing=not args.no_timing)
+        if args.figure:
+            print(f"wrote {leaderboard.leaderboard_figure(args.dir, args.figure)}")
+    if args.out:
+        Path(args.out).write_text(text)
+        print(f"wrote {args.out}")
+    else:
+        print(text, end="")
+    return 0
+
+
 def _add_plot(sub):
     p = sub.add_parser("plot", help="figures from a sweep folder or a run folder")
     p.add_argument("dir")
@@ -520,6 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_bench,
         _add_table,
         _add_plot,
+        _add_leaderboard,
         _add_demo,
         commands.add_list,
         commands.add_settings,
