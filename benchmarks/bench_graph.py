@@ -3,6 +3,11 @@
     .venv/bin/python benchmarks/bench_graph.py              # 10 logs, writes results/bench_graph.json
     .venv/bin/python benchmarks/bench_graph.py --logs 2 --max-steps 600   # a quick look
     .venv/bin/python benchmarks/bench_graph.py --first-seed 7 --logs 4 --settings '{...}'  # tuning
+    .venv/bin/python benchmarks/bench_graph.py --front-ends map     # one front-end only
+
+Both front-ends of the back-end run side by side on the same logs (``front_end``: ``submaps``,
+the keyframe-submap loop closures, and ``map``, scan-to-map matching with degeneracy-aware
+information, ``tslam.backends.touch_map``); ``--settings`` apply to both.
 
 Logs: ``--logs`` simulated logs of the default setting (arena ``shrewbot-arena``, array
 ``shrewbot``, tactile attention, 2857 whisks), simulator seeds 2013 (the default log, dataset
@@ -36,6 +41,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "bench_graph.json"
 FIGURE = ROOT / "docs" / "img" / "graph_backend.png"
+FIGURE_MAP = ROOT / "docs" / "img" / "graph_backend_map.png"
+FRONT_ENDS = ("submaps", "map")
 DEFAULT_SEED = 2013
 
 
@@ -54,6 +61,7 @@ def one(seed: int, settings: dict, max_steps: int | None) -> tuple[dict, object]
     cpu, wall = time.process_time() - c0, time.perf_counter() - t0
     d = r.diagnostics
     row = {
+        "front_end": r.settings["front_end"],
         "log_seed": seed,
         "log": r.log,
         "n_steps": int(len(r.t)),
@@ -84,12 +92,12 @@ def one(seed: int, settings: dict, max_steps: int | None) -> tuple[dict, object]
 
 
 def _one_row(job) -> dict:
-    seed, settings, max_steps = job
-    row, result = one(seed, settings, max_steps)
+    seed, settings, max_steps, front_end = job
+    row, result = one(seed, {**settings, "front_end": front_end}, max_steps)
     if seed == DEFAULT_SEED and max_steps is None and not settings:  # the docs' figure: defaults
         from tslam.report.graph_plot import save_graph_figure
 
-        save_graph_figure(result, FIGURE)
+        save_graph_figure(result, FIGURE if front_end == "submaps" else FIGURE_MAP)
     return row
 
 
@@ -107,6 +115,7 @@ def summarise(rows: list[dict]) -> dict:
         "E_online_m",
         "ms_per_step_median",
         "ms_per_step_p95",
+        "ms_per_step_mean",
         "total_wall_s",
         "total_cpu_s",
     ):
@@ -116,6 +125,8 @@ def summarise(rows: list[dict]) -> dict:
         "omega_smoothed_median_le_0.3": bool(s["omega_smoothed"]["median"] <= 0.3),
         "omega_smoothed_never_above_1": bool(s["omega_smoothed"]["max"] <= 1.0),
         "median_ms_per_whisk_le_5": bool(s["ms_per_step_median"]["median"] <= 5.0),
+        # the mean, not the median: the work comes in bursts at keyframes
+        "mean_ms_per_whisk_le_5": bool(s["ms_per_step_mean"]["max"] <= 5.0),
         "whole_log_cpu_le_20s": bool(s["total_cpu_s"]["median"] <= 20.0),
     }
     return s
@@ -138,7 +149,12 @@ def main(argv=None) -> dict:
         "logs, settings and steps; a tuning run writes nothing unless given --out)",
     )  # fmt: skip
     p.add_argument("--jobs", type=int, default=1, help="logs run in parallel processes")
+    p.add_argument(
+        "--front-ends", default=",".join(FRONT_ENDS),
+        help="the graph's front-ends to run side by side, comma-separated",
+    )  # fmt: skip
     args = p.parse_args(argv)
+    front_ends = [f for f in args.front_ends.split(",") if f]
     settings = json.loads(args.settings)
     seeds = list(range(args.first_seed, args.first_seed + args.logs))
     from tslam import datasets
@@ -146,7 +162,7 @@ def main(argv=None) -> dict:
     for seed in seeds:  # simulate (and cache) first, so that workers only read
         datasets.resolve(log_path(seed))
     rows = []
-    jobs = [(seed, settings, args.max_steps) for seed in seeds]
+    jobs = [(seed, settings, args.max_steps, f) for seed in seeds for f in front_ends]
     pool = None
     if args.jobs > 1:
         import multiprocessing
@@ -159,7 +175,7 @@ def main(argv=None) -> dict:
         seed = row["log_seed"]
         rows.append(row)
         print(
-            f"seed {seed}: Omega smoothed {row['omega_smoothed']:.3f} online "
+            f"{row['front_end']} seed {seed}: Omega smoothed {row['omega_smoothed']:.3f} online "
             f"{row['omega_online']:.3f}  E {row['E_smoothed_m']:.3f} m (input "
             f"{row['E_in_m']:.3f} m)  loops {row['loops_added']}  median "
             f"{row['ms_per_step_median']:.3f} ms  p95 {row['ms_per_step_p95']:.1f} ms  total "
@@ -170,34 +186,43 @@ def main(argv=None) -> dict:
         pool.close()
         pool.join()
     out = {
-        "what": "graph back-end, lambda = 1, default settings, simulated logs by seed",
+        "what": "graph back-end, lambda = 1, default settings, simulated logs by seed, "
+        "each front-end on the same logs",
         "settings": settings,
-        "logs": rows,
-        "summary": summarise(rows),
+        "front_ends": {
+            f: {
+                "logs": [r for r in rows if r["front_end"] == f],
+                "summary": summarise([r for r in rows if r["front_end"] == f]),
+            }
+            for f in front_ends
+        },
     }
     from tslam.report import write_json
 
-    evaluation = (args.first_seed, args.logs, settings, args.max_steps) == (
+    evaluation = (args.first_seed, args.logs, settings, args.max_steps, front_ends) == (
         DEFAULT_SEED,
         10,
         {},
         None,
+        list(FRONT_ENDS),
     )
     path = args.out or (OUT if evaluation else None)
     if path is not None:
         write_json(path, out)
-    s = out["summary"]
-    print(
-        f"Omega smoothed median {s['omega_smoothed']['median']:.3f} max "
-        f"{s['omega_smoothed']['max']:.3f}; online median {s['omega_online']['median']:.3f} "
-        f"max {s['omega_online']['max']:.3f}"
-    )
-    print(
-        f"per whisk median {s['ms_per_step_median']['median']:.3f} ms, p95 "
-        f"{s['ms_per_step_p95']['median']:.1f} ms; whole log {s['total_wall_s']['median']:.1f} s "
-        f"wall, {s['total_cpu_s']['median']:.1f} s CPU (medians over logs)"
-    )
-    print("targets:", s["targets"])
+    for f in front_ends:
+        s = out["front_ends"][f]["summary"]
+        print(
+            f"{f}: Omega smoothed median {s['omega_smoothed']['median']:.3f} max "
+            f"{s['omega_smoothed']['max']:.3f}; online median {s['omega_online']['median']:.3f} "
+            f"max {s['omega_online']['max']:.3f}"
+        )
+        print(
+            f"{f}: per whisk median {s['ms_per_step_median']['median']:.3f} ms, mean "
+            f"{s['ms_per_step_mean']['median']:.2f} ms, p95 {s['ms_per_step_p95']['median']:.1f} "
+            f"ms; whole log {s['total_wall_s']['median']:.1f} s wall, "
+            f"{s['total_cpu_s']['median']:.1f} s CPU (medians over logs)"
+        )
+        print(f"{f}: targets:", s["targets"])
     print(
         f"wrote {path}" if path is not None else "a tuning run: nothing written (--out to keep it)"
     )

@@ -3,6 +3,10 @@ any physical meaning, run again.
 
     .venv/bin/python benchmarks/bench_graph_sensitivity.py              # 6 runs, ~2 min
     .venv/bin/python benchmarks/bench_graph_sensitivity.py --runs 3 --max-steps 1000
+    .venv/bin/python benchmarks/bench_graph_sensitivity.py --front-ends map
+
+Both front-ends of the graph (``front_end``: ``submaps`` and ``map``) run on the same
+perturbed logs, side by side.
 
 The ``graph`` back-end draws no random numbers, but it makes thousands of accept/reject
 decisions (candidate gates, score, overlap, innovation and consistency tests), and each loop it
@@ -47,11 +51,13 @@ def perturbed_log(folder: Path, run_index: int, eps: float) -> str:
 def one(job) -> dict:
     from tslam import run
 
-    run_index, path, max_steps = job
+    run_index, path, max_steps, front_end = job
     c0 = time.process_time()
-    r = run.run(path, "graph", {}, noise_level=1.0, seed=0, max_steps=max_steps)
+    settings = {"front_end": front_end}
+    r = run.run(path, "graph", settings, noise_level=1.0, seed=0, max_steps=max_steps)
     d = r.diagnostics
     return {
+        "front_end": front_end,
         "run": run_index,
         "omega_smoothed": r.metrics_smoothed["omega"],
         "omega_online": r.metrics["omega"],
@@ -70,12 +76,19 @@ def main(argv=None) -> dict:
     p.add_argument("--runs", type=int, default=6, help="run 0 unperturbed, then perturbed")
     p.add_argument("--eps", type=float, default=1e-9, help="relative odometry perturbation")
     p.add_argument("--max-steps", type=int, default=None)
-    p.add_argument("--jobs", type=int, default=2, help="runs in parallel processes")
+    p.add_argument("--jobs", type=int, default=1, help="runs in parallel processes")
+    p.add_argument(
+        "--front-ends", default="submaps,map", help="the graph's front-ends, comma-separated"
+    )
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
+        paths = [perturbed_log(Path(tmp), r, args.eps) for r in range(args.runs)]
         jobs = [
-            (r, perturbed_log(Path(tmp), r, args.eps), args.max_steps) for r in range(args.runs)
+            (r, paths[r], args.max_steps, f)
+            for f in args.front_ends.split(",")
+            if f
+            for r in range(args.runs)
         ]
         if args.jobs > 1:
             import multiprocessing
@@ -86,24 +99,29 @@ def main(argv=None) -> dict:
             rows = [one(j) for j in tqdm(jobs, desc="runs")]
     for row in rows:
         print(
-            f"run {row['run']}: Omega smoothed {row['omega_smoothed']:.3f} online "
+            f"{row['front_end']} run {row['run']}: Omega smoothed {row['omega_smoothed']:.3f} online "
             f"{row['omega_online']:.3f}  E {row['E_smoothed_m']:.3f} m  loops "
             f"{row['loops_added']}  matches {row['n_matches']}"
         )
-    sm = np.array([r["omega_smoothed"] for r in rows])
-    on = np.array([r["omega_online"] for r in rows])
-    summary = {
-        "omega_smoothed": {"median": float(np.median(sm)), "min": float(sm.min()),
-                           "max": float(sm.max())},
-        "omega_online": {"median": float(np.median(on)), "min": float(on.min()),
-                         "max": float(on.max())},
-    }  # fmt: skip
-    print(
-        f"smoothed Omega over {len(rows)} runs: median {summary['omega_smoothed']['median']:.3f}, "
-        f"{sm.min():.3f} to {sm.max():.3f}; online {on.min():.3f} to {on.max():.3f}"
-    )
+    summary = {}
+    for f in dict.fromkeys(r["front_end"] for r in rows):
+        sm = np.array([r["omega_smoothed"] for r in rows if r["front_end"] == f])
+        on = np.array([r["omega_online"] for r in rows if r["front_end"] == f])
+        summary[f] = {
+            "omega_smoothed": {"median": float(np.median(sm)), "min": float(sm.min()),
+                               "max": float(sm.max()), "spread": float(np.ptp(sm))},
+            "omega_online": {"median": float(np.median(on)), "min": float(on.min()),
+                             "max": float(on.max()), "spread": float(np.ptp(on))},
+            "spread_le_0.05": bool(np.ptp(sm) <= 0.05),
+        }  # fmt: skip
+        print(
+            f"{f}: smoothed Omega over {len(sm)} runs: median {np.median(sm):.3f}, "
+            f"{sm.min():.3f} to {sm.max():.3f} (spread {np.ptp(sm):.3f}); online "
+            f"{on.min():.3f} to {on.max():.3f}"
+        )
     out = {
-        "what": "graph back-end on the default log, raw odometry scaled by 1 + eps z per run",
+        "what": "graph back-end on the default log, raw odometry scaled by 1 + eps z per run, "
+        "each front-end on the same runs",
         "eps": args.eps,
         "max_steps": args.max_steps,
         "runs": rows,

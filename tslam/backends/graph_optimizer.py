@@ -336,8 +336,7 @@ def _noise_model(sigmas=None, information=None, robust=None, robust_param=None):
             raise TslamError(f"factor sigmas must be positive and finite, got {sigmas}")
         model = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
     else:
-        info = np.asarray(information, dtype=float).reshape(3, 3)
-        model = gtsam.noiseModel.Gaussian.Information(info)
+        model = _information_model(np.asarray(information, dtype=float).reshape(3, 3))
     if robust is None:
         return model
     if robust not in ROBUST_KERNELS:
@@ -346,6 +345,21 @@ def _noise_model(sigmas=None, information=None, robust=None, robust_param=None):
         )
     kernel = getattr(gtsam.noiseModel.mEstimator, ROBUST_KERNELS[robust])
     return gtsam.noiseModel.Robust.Create(kernel.Create(float(robust_param)), model)
+
+
+def _information_model(info):
+    """A Gaussian noise model of information ``info`` (3 x 3, symmetric positive semi-definite).
+    A singular one (a factor that observes only some directions) goes in as its square root
+    ``R`` (``R^T R = info``, from its eigen-decomposition), so that the unobserved directions
+    get exactly zero information."""
+    gtsam = _gtsam()
+    vals, vecs = np.linalg.eigh(0.5 * (info + info.T))
+    if vals.min() > 1e-12 * max(vals.max(), 0.0):
+        return gtsam.noiseModel.Gaussian.Information(info)
+    if vals.max() <= 0 or vals.min() < -1e-9 * vals.max():
+        raise TslamError(f"factor information must be positive semi-definite and non-zero: {info}")
+    root = np.sqrt(np.clip(vals, 0.0, None))[:, None] * vecs.T
+    return gtsam.noiseModel.Gaussian.SqrtInformation(np.linalg.qr(root)[1], False)
 
 
 def _lm_params(max_iterations, tolerance):
@@ -403,7 +417,8 @@ class _Graph:
         self.measurements.append(np.asarray(measurement, dtype=float).reshape(3))
         if sigmas is None:
             info = np.asarray(information, dtype=float).reshape(3, 3)
-            sigmas = np.sqrt(np.diag(np.linalg.inv(info)))
+            # pinv: a singular information (some directions unobserved) is allowed
+            sigmas = np.sqrt(np.diag(np.linalg.pinv(info)))
         else:
             info = np.diag(1.0 / np.asarray(sigmas, dtype=float).reshape(3) ** 2)
         self.sigmas.append(np.asarray(sigmas, dtype=float).reshape(3))
@@ -741,8 +756,8 @@ class IncrementalOptimizer:
         """Poses ``(N, 3)`` of ``keys`` (default: every key, sorted) after the last update."""
         if self._estimate is None:
             raise TslamError("no estimate yet: call update() first")
-        if keys is None:
-            keys = sorted(int(k) for k in self._estimate.keys())
+        if keys is None:  # every key, sorted: gtsam's own extraction (fast)
+            return np.asarray(_gtsam().utilities.extractPose2(self._estimate)).reshape(-1, 3)
         return _values_to_array(self._estimate, keys)
 
     def marginal_covariance(self, key: int) -> np.ndarray:

@@ -54,6 +54,7 @@ import pydantic
 
 from tslam import geometry
 from tslam import scan_matching as sm
+from tslam.backends import touch_map
 from tslam.backends.base import GridMap, RunContext, Step
 from tslam.backends.graph_optimizer import IncrementalOptimizer, PoseGraphOptimizer
 from tslam.odometry import propagate_covariance
@@ -92,6 +93,15 @@ class Settings(pydantic.BaseModel):
     )
     min_submap_points: int = pydantic.Field(20, ge=3, description="fewer: not matched")
     min_odometry_sigma: tuple[float, float, float] = (1e-4, 1e-4, 1e-4)
+    front_end: Literal["submaps", "map"] = pydantic.Field(
+        "submaps",
+        description="loop closures between keyframe submaps (candidates, matching, "
+        "verification below), or of each keyframe against the map of every older contact "
+        "with degeneracy-aware information (tslam.backends.touch_map, map_matching)",
+    )
+    map_matching: touch_map.MapSettings = pydantic.Field(
+        default_factory=touch_map.MapSettings, description="front_end=map: its settings"
+    )
     odometry_source: Literal["odometry", "scan-match"] = pydantic.Field(
         "odometry",
         description="odometry factors from the step's odometry, or from its scan-matched "
@@ -255,6 +265,9 @@ class PoseGraph:
         self._smoothed: np.ndarray | None = None
         self._smoother_info: dict = {}
         self._timers = _Timers()
+        self._map_front_end = None
+        if self.s.front_end == "map":
+            self._map_front_end = touch_map.MapFrontEnd(self, self.s.map_matching)
 
     # ------------------------------------------------------------------ per step
     def step(self, step: Step) -> np.ndarray:
@@ -308,6 +321,8 @@ class PoseGraph:
         self._kf_steps.append(n)
         self._kf_points.append(len(contacts))
         self._kf_cov_world.append(_world_position_covariance(self._online, cov))
+        if self._map_front_end is not None:
+            return self._map_front_end.keyframe(kf)
         if len(contacts) < self.s.min_submap_points or self.s.max_candidates == 0:
             return
         added = False
