@@ -90,7 +90,8 @@ def particle_filter_bytes(settings: dict, n_steps: int | None) -> dict:
     resolution = float(settings.get("resolution_m", 0.0125))
     tile = int(settings.get("tile_cells", 64))
     cells = square_cells(extent, resolution)
-    n_tiles = math.ceil(math.sqrt(cells) / tile) ** 2
+    side = math.sqrt(cells) / tile
+    n_tiles = math.ceil(side) ** 2 if math.isfinite(side) else math.inf
     parts = {
         "final map": cells * 10.0,
         "tile tables": n_particles * n_tiles * 4.0 * 2,

@@ -378,6 +378,7 @@ def run(
     settings = {**defaults, **settings}
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     effective = _validated(method, settings)
+    check_settings(method, effective)  # as the back-end will see them ("inf" is a float too)
     limits.check_run(method, effective, src.n_steps, f"{method} on {src.name or 'the log'}")
     with doing(f"starting {method}"):
         backend, effective = make_backend(method, settings, src.context, rng)
@@ -429,9 +430,7 @@ def check_method_name(method) -> None:
 def check_settings(method: str, settings: dict) -> None:
     """Every number in ``settings`` finite (and below :data:`tslam.errors.MAX_MAGNITUDE`), and
     no bool given for a setting the back-end's ``Settings`` declares as a number."""
-    model = None
-    if settings:
-        model = settings_model(resolve_backend(method))
+    model = settings_model(resolve_backend(method)) if settings else None
     for key, value in settings.items():
         _check_finite(value, f"method {method!r}: setting {key!r}")
         field = None if model is None else model.model_fields.get(key)

@@ -178,6 +178,29 @@ def parse_grid(items: Iterable[str]) -> dict[str, list]:
     return grid
 
 
+def _check_keys(data, path) -> None:
+    """Every mapping key in a sweep file is a name (a string), however deep."""
+    stack = [data]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, dict):
+            for key, value in item.items():
+                if not isinstance(key, str):
+                    raise FormatError(path, f"the key {str(key)[:24]!r} is not a name (a string)")
+                stack.append(value)
+        elif isinstance(item, list):
+            stack.extend(item)
+
+
+def _exists(path: Path) -> bool:
+    """Whether ``path`` exists; False for a name the system cannot even look up (too long, a
+    NUL byte), which a sweep file may hold."""
+    try:
+        return path.exists()
+    except (OSError, ValueError):
+        return False
+
+
 def _no_alias_loader():
     """PyYAML's safe loader, refusing aliases (``*name``): a few hundred bytes of nested
     aliases expand to billions of nodes (a "billion laughs"); a sweep file never needs them."""
@@ -253,13 +276,14 @@ def load_spec_file(path: str | Path) -> SweepSpec:
         raise FormatError(path, "not valid YAML (nested too deeply)") from None
     if not isinstance(data, dict):
         raise FormatError(path, "a sweep file is a YAML mapping (logs:, methods:, grid:, ...)")
+    _check_keys(data, path)
     base = path.resolve().parent
 
     def local(p):
         p = str(p)
         if datasets.is_simulated(p) or p in datasets.REAL or Path(p).is_absolute():
             return p
-        return str(base / p) if (base / p).exists() or not Path(p).exists() else p
+        return str(base / p) if _exists(base / p) or not _exists(Path(p)) else p
 
     if "suite" in data:
         suite = data.pop("suite")
@@ -337,7 +361,7 @@ def _run_id(method: str, realisation: int, identity: dict) -> str:
 def _check_noise_level(value) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise UsageError(f"grid noise_level: {value!r} is not a number")
-    if not 0.0 <= float(value) <= 1.0:
+    if not 0.0 <= value <= 1.0:  # compared as it is: a huge int does not fit a float
         raise UsageError(f"grid noise_level: {value!r} is outside [0, 1]")
     return float(value)
 
@@ -508,6 +532,7 @@ def _check_task(method: str, cls, settings: dict, max_steps, checked: set) -> No
     checked.add(key)
     check_settings(method, settings)
     effective = validate_settings(method, cls, settings)
+    check_settings(method, effective)
     limits.check_run(method, effective, max_steps, f"{method} with {settings or 'its defaults'}")
 
 

@@ -143,6 +143,8 @@ def _vertex_id(path, lineno, text, what) -> int:
         raise FormatError(path, f"{what}: vertex id {text!r} is not an integer", lineno) from None
     if value < 0:
         raise FormatError(path, f"{what}: vertex id {value} is negative", lineno)
+    if value >= 2**63:
+        raise FormatError(path, f"{what}: vertex id {text[:24]} is too large (>= 2^63)", lineno)
     return value
 
 

@@ -201,8 +201,10 @@ def _read_member(fh, file_size: int, path, key: str) -> np.ndarray:
             shape, fortran, dtype = fmt.read_array_header_2_0(fh)
         else:
             raise ValueError(f"unknown .npy version {version}")
-    except ValueError as exc:
-        _fail(path, f"array '{key}' cannot be read: {exc}")
+    except Exception as exc:  # noqa: BLE001 (numpy parses the header as Python literals)
+        _fail(path, f"array '{key}' cannot be read: its header is malformed ({exc})")
+    if not all(isinstance(n, int) and n >= 0 for n in shape):
+        _fail(path, f"array '{key}' has a malformed shape {shape!r}")
     if dtype.hasobject:
         _fail(path, f"array '{key}' holds Python objects, which a whisker log never does")
     n_items = 1
