@@ -550,6 +550,7 @@ def build_parser() -> argparse.ArgumentParser:
         commands.add_list,
         commands.add_settings,
         commands.add_animate,
+        commands.add_view,
     ):
         add(sub)
     return parser

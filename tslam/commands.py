@@ -206,3 +206,28 @@ def pose_error_report(args, est, ref) -> dict:
     if not args.rpe:
         out = {k: v for k, v in out.items() if not k.startswith("rpe_")}
     return out
+
+
+# ---------------------------------------------------------------- view
+def add_view(sub) -> None:
+    p = sub.add_parser(
+        "view",
+        help="a recording of a saved run for the rerun viewer (needs the view extra)",
+        description="Writes an .rrd recording, step by step: the true, estimated and input "
+        "poses and paths, the contacts, the map; open it with `rerun FILE.rrd`. Needs "
+        "rerun-sdk: pip install 'tslam[view]'.",
+    )
+    p.add_argument("dir", help="a run folder (tslam run --out)")
+    p.add_argument("--out", help="the recording to write (default DIR/run.rrd)")
+    p.add_argument(
+        "--no-contacts", action="store_true", help="do not read the log again for its contacts"
+    )
+    p.set_defaults(func=_cmd_view)
+
+
+def _cmd_view(args) -> int:
+    from tslam.report import viewer
+
+    path = viewer.record(args.dir, args.out, with_contacts=not args.no_contacts)
+    print(f"wrote {path} (open it with: rerun {path})")
+    return 0
