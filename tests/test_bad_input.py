@@ -400,3 +400,16 @@ def test_limits_estimates_follow_the_sizes():
     with pytest.raises(UsageError, match="path history"):
         limits.check_run("pf", {"n_particles": 100_000}, 2857, "pf")
     limits.check_run("pf", {"n_particles": 3000}, 2857, "pf")  # the benchmarks' largest
+
+
+def test_a_carmen_log_too_large_for_the_memory_cap_is_refused_before_parsing(
+    work, capsys, monkeypatch
+):
+    from tslam.logs.carmen import read_carmen
+
+    intel = Path(cli.__file__).parents[1] / "datasets" / "intel.clf.bz2"
+    monkeypatch.setenv("TSLAM_MEMORY_CAP_GB", "0.01")  # 1 MB of text at 10 bytes per byte
+    with pytest.raises(UsageError, match="more than 1,073,741 bytes of text"):
+        read_carmen(intel)
+    monkeypatch.setenv("TSLAM_MEMORY_CAP_GB", "4")
+    assert len(read_carmen(intel)) == 13631

@@ -12,6 +12,7 @@ import json
 import logging
 import math
 import sys
+import warnings
 from pathlib import Path
 
 from tslam import __version__, commands
@@ -568,6 +569,9 @@ def main(argv: list[str] | None = None) -> int:
             level=logging.INFO if args.verbose else logging.WARNING,
             format="%(levelname)s %(name)s: %(message)s",
         )
+        if not (args.verbose or debug):
+            # numpy's "mean of empty slice" and the like: the figure is NaN, and says so itself
+            warnings.filterwarnings("ignore", category=RuntimeWarning, module="numpy")
         status = args.func(args)
         sys.stdout.flush()  # a closed pipe shows here, not at exit
         return status

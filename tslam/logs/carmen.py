@@ -74,6 +74,7 @@ ORDERS = ("file", "time")
 FLASER_MAX_RANGE = 80.0
 
 _N_TRAILING = 3  # ipc_timestamp ipc_hostname logger_timestamp
+_BYTES_PER_TEXT_BYTE = 10  # memory of the parsed log per byte of its text, about
 _ODOM_FIELDS = ("x", "y", "theta", "tv", "rv", "accel")
 _POSE_FIELDS = ("x", "y", "theta", "odom_x", "odom_y", "odom_theta")
 _RL_HEADER = (
@@ -206,9 +207,20 @@ def _read_text(path: Path) -> str:
         opener, kind = lzma.open, "xz"
     else:
         opener, kind = open, None
+    from tslam import limits
+
+    # the parsed log holds about 10 bytes per byte of text (a float object per number); read
+    # no more text than the memory cap allows
+    most = int(limits.memory_cap_bytes() / _BYTES_PER_TEXT_BYTE)
     try:
         with opener(path, "rb") as f:
-            data = f.read()
+            data = f.read(most + 1)
+        if len(data) > most:
+            limits.check_memory(
+                (most + 1) * _BYTES_PER_TEXT_BYTE,
+                f"reading {path}",
+                {f"more than {most:,} bytes of text, parsed": (most + 1) * _BYTES_PER_TEXT_BYTE},
+            )
     except EOFError as e:
         raise FormatError(path, f"truncated {kind} file: {e}") from e
     except (OSError, lzma.LZMAError, zlib.error, ValueError) as e:
