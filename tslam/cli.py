@@ -244,9 +244,15 @@ def _cmd_metrics(args) -> int:
 # ---------------------------------------------------------------- simulate / stats
 def _add_simulate(sub):
     p = sub.add_parser("simulate", help="simulate a whiskered robot and write a whisker log")
-    p.add_argument("--arena", default="shrewbot-arena", help="a packaged arena name or a file")
+    p.add_argument(
+        "--arena",
+        default="shrewbot-arena",
+        help="a packaged arena or map name, an arena JSON or a map_server YAML file",
+    )
     p.add_argument("--array", default="shrewbot", help="a packaged whisker array name or a file")
-    p.add_argument("--behaviour", default="attention", help="attention or wall-following")
+    p.add_argument(
+        "--behaviour", default="attention", help="attention, wall-following or exploration"
+    )
     p.add_argument("--whisks", type=_at_least(1), default=2857)
     p.add_argument("--seed", type=_at_least(0), default=0)
     p.add_argument("--out", required=True, type=_nonempty, help="the log to write (.npz)")
