@@ -370,14 +370,29 @@ def _add_bench(sub):
         metavar="KEY=V1,V2",
         help="a grid axis: noise_level or a setting; a setting applies to the methods that have it",
     )
-    p.add_argument("--realisations", type=_at_least(1), default=None)
-    p.add_argument("--seed", type=_at_least(0), default=None)
+    p.add_argument(
+        "--realisations",
+        type=_at_least(1),
+        default=None,
+        help="runs per parameter point, each with its own seed (default: the sweep file's, else 1)",
+    )
+    p.add_argument(
+        "--seed",
+        type=_at_least(0),
+        default=None,
+        help="the sweep's base seed (default: the sweep file's, else 0)",
+    )
     p.add_argument(
         "--max-steps", type=_at_least(1), default=None, help="use only the first N steps"
     )
     p.add_argument("--out", help="the sweep's folder (its store; resumable)")
     p.add_argument("--scheduler", help="a Dask scheduler address (tcp://host:port)")
-    p.add_argument("--workers", type=_at_least(1), default=None, help="local cluster workers")
+    p.add_argument(
+        "--workers",
+        type=_at_least(1),
+        default=None,
+        help="local cluster workers (default: one per core)",
+    )
     p.add_argument("--retry-failed", action="store_true", help="run failed runs again")
     p.add_argument(
         "--stale",
