@@ -53,6 +53,9 @@ def _write_inputs(root: Path) -> None:
     array = json.loads((Path(cli.__file__).parent / "data/arrays/shrewbot.json").read_text())
     array["whiskers"][0]["base_m"][0] = True
     (root / "bool-array.json").write_text(json.dumps(array))
+    array["whiskers"][0]["base_m"][0] = 0.0
+    array["meta"]["footprint_m"][0][2] = True
+    (root / "bool-footprint.json").write_text(json.dumps(array))
     (root / "bad-byte.yaml").write_bytes(b"logs: [small.npz]\nmethods: [pf]\nout: \xff\n")
     (root / "syntax.yaml").write_text("logs: [small.npz\nmethods: [x")
     bomb = 'a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]\n'
@@ -162,6 +165,7 @@ BAD_FILES = [
     (["simulate", "--arena", "radius-1e308.json", "--out", "x.npz"], "1e+308 is not finite"),
     (["simulate", "--arena", "int-1e23.json", "--out", "x.npz"], "is too large"),
     (["simulate", "--array", "bool-array.json", "--out", "x.npz"], "base_m must be a list"),
+    (["simulate", "--array", "bool-footprint.json", "--out", "x.npz"], "footprint_m must be"),
     (["bench", "bad-byte.yaml"], "bad-byte.yaml:3: not UTF-8 text"),
     (["bench", "syntax.yaml"], "syntax.yaml:2: not valid YAML"),
     (["bench", "bomb.yaml"], "aliases (*name) are not allowed"),

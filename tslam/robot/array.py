@@ -122,6 +122,24 @@ class WhiskerArray:
                     want = "a list of 3 numbers" if key == "base_m" else "a number"
                     raise FormatError(source, f"whiskers[{i}].{key} must be {want}, got {value!r}")
                 cols[key].append(value)
+        meta = d.get("meta", {})
+        if not isinstance(meta, dict):
+            raise FormatError(source, "field 'meta' must be an object")
+        footprint = meta.get("footprint_m")
+        if footprint is not None and not (
+            isinstance(footprint, list)
+            and footprint
+            and all(
+                isinstance(c, list)
+                and len(c) == 3
+                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in c)
+                and c[2] > 0
+                for c in footprint
+            )
+        ):
+            raise FormatError(
+                source, "meta.footprint_m must be a list of circles [x, y, r] in metres, r > 0"
+            )
         try:
             return cls(
                 name=d["name"],
@@ -130,7 +148,7 @@ class WhiskerArray:
                 elevation=np.radians(cols["elevation_deg"]),
                 length=np.array(cols["length_m"], dtype=float),
                 sweep=np.radians(cols["sweep_deg"]),
-                meta=dict(d.get("meta", {})),
+                meta=dict(meta),
             )
         except TslamError as exc:
             raise FormatError(source, str(exc)) from None
