@@ -8,6 +8,7 @@ import hashlib
 import io
 import json
 import logging
+import math
 import subprocess
 import sys
 import zipfile
@@ -417,3 +418,18 @@ def test_a_carmen_log_too_large_for_the_memory_cap_is_refused_before_parsing(
         read_carmen(intel)
     monkeypatch.setenv("TSLAM_MEMORY_CAP_GB", "4")
     assert len(read_carmen(intel)) == 13631
+
+
+def test_result_json_is_strict_json_and_loads_back_its_undefined_figures(tmp_path, inputs):
+    from tslam.run import RunResult, run
+
+    result = run(inputs / "small.npz", "dead-reckoning")
+    assert math.isnan(result.metrics["zeta_1800s"])  # 40 whisks: shorter than T_zeta
+    folder = result.save(tmp_path / "r")
+    summary = _strict_json((folder / "result.json").read_text())
+    assert summary["metrics"]["zeta_1800s"] is None
+    entry = summary["undefined"]["metrics.zeta_1800s"]
+    assert entry["value"] == "nan" and "not longer than the interval" in entry["reason"]
+    back = RunResult.load(folder)
+    assert math.isnan(back.metrics["zeta_1800s"])
+    assert back.metrics["E_m"] == result.metrics["E_m"]

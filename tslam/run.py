@@ -180,9 +180,24 @@ class RunResult:
                 origin=self.map.origin,
                 resolution=self.map.resolution,
             )
-        text = json.dumps(jsonable(self.summary()), indent=2, sort_keys=True)
+        summary = jsonable(self.summary())
+        undefined = {
+            path: {"value": repr(value), "reason": self._reason(path, value)}
+            for path, value in _nonfinite(summary)
+        }
+        if undefined:
+            summary["undefined"] = undefined
+        text = json.dumps(
+            jsonable(summary, nonfinite=None), indent=2, sort_keys=True, allow_nan=False
+        )
         (folder / "result.json").write_text(text + "\n")
         return folder
+
+    def _reason(self, path: str, value: float) -> str:
+        part, _, key = path.partition(".")
+        if part in ("metrics", "metrics_smoothed") and "." not in key:
+            return _why_undefined(key, value, getattr(self, part) or {}, [], len(self.t))
+        return "not a finite number"
 
     @classmethod
     def load(cls, folder: str | Path) -> RunResult:
@@ -197,6 +212,8 @@ class RunResult:
             with np.load(folder / "map.npz") as m:
                 grid = GridMap(m["probability"], m["origin"], float(m["resolution"]))
         summary.pop("n_steps", None)
+        for path, entry in summary.pop("undefined", {}).items():
+            _restore(summary, path, float(entry["value"]))
         return cls(
             **summary,
             t=arrays["t"],
@@ -239,6 +256,33 @@ def check_out_folder(folder, overwrite: bool = False) -> list[Path]:
 
 
 _KEEP = object()
+
+
+def _nonfinite(obj, prefix: str = ""):
+    """``(path, value)`` of every NaN or infinity in a JSON-able ``obj``; a path joins dict keys
+    and list indexes with dots (``metrics.zeta_1800s``)."""
+    if isinstance(obj, dict):
+        for key, value in obj.items():
+            yield from _nonfinite(value, f"{prefix}{key}.")
+    elif isinstance(obj, list):
+        for i, value in enumerate(obj):
+            yield from _nonfinite(value, f"{prefix}{i}.")
+    elif isinstance(obj, float) and not math.isfinite(obj):
+        yield prefix[:-1], obj
+
+
+def _restore(summary: dict, path: str, value: float) -> None:
+    """Put ``value`` back at ``path`` (:func:`_nonfinite`), where result.json holds null."""
+    *parents, last = path.split(".")
+    node = summary
+    for part in parents:
+        node = node[int(part)] if isinstance(node, list) else node.get(part)
+        if node is None:
+            return
+    if isinstance(node, list):
+        node[int(last)] = value
+    elif isinstance(node, dict) and node.get(last, 0) is None:
+        node[last] = value
 
 
 def jsonable(obj, nonfinite=_KEEP):
