@@ -206,6 +206,7 @@ BAD_REQUESTS = [
         "argument --workers: -1 is less than 1",
     ),  # fmt: skip
     (["demo", "--whisks", "-3"], "argument --whisks: -3 is less than 1"),
+    (["bench", "--log", "small.npz", "--methods", "../../x:Y", "--out", "o"], "not a path"),
     (["simulate", "--arena", "nope", "--out", "x.npz"], "unknown arena 'nope'"),
     (["simulate", "--array", "nope", "--out", "x.npz"], "unknown whisker array 'nope'"),
     (["simulate", "--whisks", "0", "--out", "x.npz"], "argument --whisks: 0 is less than 1"),

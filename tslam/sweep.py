@@ -341,7 +341,9 @@ def _canonical_key(key: str) -> str:
 
 def _method_fields(name: str) -> tuple[type, set | None]:
     from tslam.backends.base import resolve_backend, settings_model
+    from tslam.run import check_method_name
 
+    check_method_name(name)
     cls = resolve_backend(name)
     model = settings_model(cls)
     return cls, (None if model is None else set(model.model_fields))
