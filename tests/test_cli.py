@@ -74,6 +74,10 @@ def test_version():
             "--set expects name=value",
         ),
         (["metrics", "--est", "missing.tum", "--json"], 1, "missing.tum"),
+        # issue 23, as a user types them: a folder for a file, two usage errors
+        (["graph", "."], 1, ".: cannot read the file (Is a directory)"),
+        (["run", "--method", "pf", "--log", "x", "--noise-level", "5", "--out", "o"], 2, "5 is"),
+        (["simulate", "--arena", "nope", "--out", "x.npz"], 2, "unknown arena 'nope'"),
     ],
 )
 def test_errors_are_one_line_with_exit_status(args, code, text, tmp_path):
