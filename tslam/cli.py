@@ -77,8 +77,8 @@ def _at_least(minimum: int):
     return parse
 
 
-def _finite(lo: float | None = None, hi: float | None = None, above: float | None = None):
-    """An argparse type: a finite number, in ``[lo, hi]`` or ``> above`` where given."""
+def _finite(lo: float = -math.inf, hi: float = math.inf, above: float | None = None):
+    """An argparse type: a finite number in ``[lo, hi]``, and ``> above`` where given."""
 
     def parse(text: str) -> float:
         try:
@@ -87,7 +87,7 @@ def _finite(lo: float | None = None, hi: float | None = None, above: float | Non
             raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
         if not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-        if (lo is not None and value < lo) or (hi is not None and value > hi):
+        if not lo <= value <= hi:
             raise argparse.ArgumentTypeError(f"{value:g} is outside [{lo:g}, {hi:g}]")
         if above is not None and not value > above:
             raise argparse.ArgumentTypeError(f"{value:g} is not greater than {above:g}")
