@@ -7,7 +7,7 @@ import math
 from importlib import resources
 from pathlib import Path
 
-from tslam.errors import MAX_MAGNITUDE, FormatError, UsageError, decode_utf8
+from tslam.errors import MAX_MAGNITUDE, FormatError, TslamError, UsageError, decode_utf8
 
 
 def packaged(folder: str) -> list[str]:
@@ -36,7 +36,7 @@ def read_json(name_or_path, folder: str, kind: str) -> tuple[dict, str]:
         try:
             data, source = path.read_bytes(), str(path)
         except OSError as exc:
-            raise FormatError(path, f"cannot read the {kind}: {exc.strerror or exc}") from None
+            raise TslamError(f"cannot read {kind} {path}: {exc.strerror or exc}") from None
     text = decode_utf8(data, source)
     try:
         value = json.loads(text, parse_constant=_no_constant, parse_int=_bounded_int)
