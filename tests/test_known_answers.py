@@ -82,7 +82,7 @@ def test_interval_steps_is_t_zeta_over_the_mean_period():
     assert metrics.interval_steps(t, 8.9) == 4
 
 
-# ---------------------------------------------------------------- E, omega_n and Omega, eqs. (4)-(7)
+# ------------------------------------------------------------ E, omega_n and Omega, eqs. (4)-(7)
 # Six true positions in opposite pairs about the origin; each method's error is radial and the
 # same within a pair, so the least-squares rigid alignment is the identity (the centroid does
 # not move and every error is parallel to its point) and the errors are those put in.
@@ -169,7 +169,7 @@ def test_dead_reckoning_run_scores_exactly_one(noise_level):
     assert finite and all(v == pytest.approx(1.0, abs=1e-12) for v in finite), zetas
 
 
-# ---------------------------------------------------------------- Kümmerle's relations, from a file
+# ------------------------------------------------------------ Kümmerle's relations, from a file
 RELATIONS_FILE = """\
 # a hand-made relations file: t1 t2 x y z roll pitch yaw
 # exact: the true motion from 0 s to 1 s is (1, 0, 0)

@@ -32,16 +32,15 @@ ROOT = Path(__file__).resolve().parents[2]
 RESULTS = Path(__file__).resolve().parent / "results"
 BIN = Path(sys.executable).parent
 
+ADDED = ["tests/test_edge_cases.py"]  # the kills of the survivors (survivors.md)
 # module key -> (file mutated, its tests before issue 25, the tests added since, every k-th run)
 MODULES = {
-    "resampling": (
-        "tslam/resampling.py", ["tests/test_resampling.py"], ["tests/test_properties.py"], 1
-    ),
-    "geometry": ("tslam/geometry.py", ["tests/test_geometry.py"], ["tests/test_properties.py"], 4),
-    "metrics": (
-        "tslam/metrics.py", ["tests/test_metrics.py"],
-        ["tests/test_known_answers.py", "tests/test_mutants.py"], 3,
-    ),
+    "resampling": ("tslam/resampling.py", ["tests/test_resampling.py"],
+                   ["tests/test_properties.py", *ADDED], 1),
+    "geometry": ("tslam/geometry.py", ["tests/test_geometry.py"],
+                 ["tests/test_properties.py", *ADDED], 4),
+    "metrics": ("tslam/metrics.py", ["tests/test_metrics.py"],
+                ["tests/test_known_answers.py", *ADDED], 3),
 }  # fmt: skip
 #: Binary-operator mutants whose new operator is bitwise, a shift, a floor division, a modulo or
 #: a power. Except in integer index arithmetic these raise a TypeError on floats or swamp the
@@ -140,9 +139,9 @@ def run_module(key: str, phase: str, count_only: bool, timeout: float) -> dict:
         n_run = sample(session, every, only)
         t0 = time.time()
         if not count_only:
-            out = cosmic(copy, env, "baseline", str(cfg), str(session))
+            out = cosmic(copy, env, "baseline", str(cfg))
             if out.returncode:
-                raise SystemExit(f"the tests fail without mutation: {out.stdout[-2000:]}")
+                raise SystemExit(f"the tests fail without mutation: {out.stderr[-2000:]}")
             out = cosmic(copy, env, "exec", str(cfg), str(session))
             if out.returncode:
                 raise SystemExit(f"cosmic-ray exec failed: {out.stderr[-2000:]}")
