@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from tslam import resampling
+from tslam import geometry, resampling
 from tslam.errors import TslamError
 
 
@@ -60,3 +60,54 @@ def test_no_weights_is_refused_as_such():
 def test_a_slightly_negative_weight_is_refused(negative):
     with pytest.raises(TslamError, match="non-negative"):
         resampling.normalise([1.0, negative, 1.0])
+
+
+def test_residual_resampling_by_hand():
+    # N w = 0.4, 0.8, 1.2, 1.6: whole copies 0, 0, 1, 1 and two draws from the residuals
+    # 0.4, 0.8, 0.2, 0.6 (shares 0.2, 0.4, 0.1, 0.3), so in expectation N w again
+    w = np.array([0.1, 0.2, 0.3, 0.4])
+    grid = 1000
+    copies = np.zeros(4)
+    for k in range(grid):
+        idx = resampling.residual_resample(w, FixedUniform((k + 0.5) / grid))
+        assert np.all(np.bincount(idx, minlength=4) >= [0, 0, 1, 1])
+        copies += np.bincount(idx, minlength=4)
+    np.testing.assert_allclose(copies / grid, [0.4, 0.8, 1.2, 1.6], atol=4 / grid)
+    # a draw of 0.65 falls in the third particle's residual share, [0.6, 0.7)
+    assert resampling.residual_resample(w, FixedUniform(0.65)).tolist() == [2, 2, 2, 3]
+
+
+# ---------------------------------------------------------------- geometry
+def test_rotation_matrices_of_an_array_of_angles_of_any_shape():
+    theta = np.linspace(-3.0, 3.0, 6).reshape(2, 3)
+    r = geometry.rotation_matrix(theta)
+    assert r.shape == (2, 3, 2, 2)
+    for i in range(2):
+        for j in range(3):
+            c, s = np.cos(theta[i, j]), np.sin(theta[i, j])
+            np.testing.assert_array_equal(r[i, j], [[c, -s], [s, c]])
+
+
+def _quaternion(roll, pitch, yaw):
+    """(qx, qy, qz, qw) of yaw about z, then pitch about y, then roll about x (ZYX)."""
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    return [
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    ]
+
+
+def test_a_tum_row_with_roll_and_pitch_keeps_its_yaw():
+    rows = np.array([[0.0, 1.0, 2.0, 0.3, *_quaternion(0.3, -0.2, 0.5)]])
+    t, poses = geometry.from_tum(rows)
+    np.testing.assert_allclose(poses, [[1.0, 2.0, 0.5]], atol=1e-12)
+
+
+def test_many_poses_to_gtsam_and_back():
+    poses = np.array([[0.0, 1.0, 0.5], [2.0, -1.0, -3.0], [0.5, 0.5, 3.0]])
+    back = geometry.from_gtsam(geometry.to_gtsam(poses))
+    np.testing.assert_allclose(back, poses, atol=1e-12)
