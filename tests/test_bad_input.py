@@ -197,6 +197,7 @@ BAD_REQUESTS = [
     (PF + ["--noise-level", "nan"], "argument --noise-level: 'nan' is not a finite number"),
     (DR[:1] + ["--method", "../../x:Y", "--log", "small.npz", "--out", "o"], "not a path"),
     (DR + ["--log", ""], "argument --log: an empty name"),
+    (["bench", "--log", "", "--methods", "dead-reckoning", "--out", "o"], "an empty log name"),
     (
         ["bench", "--log", "small.npz", "--methods", "pf", "--out", "o", "--scheduler", "bogus"],
         "--scheduler 'bogus' is not a Dask scheduler address",
@@ -390,6 +391,8 @@ def test_an_unexpected_error_names_what_was_being_done():
         raise OSError(errno.ENOSPC, "No space left on device", "out/poses.tum")
     assert describe(info.value) == "writing out: No space left on device: out/poses.tum"
     assert describe(UsageError("plain\nsecond line")) == "plain"
+    gtsam = RuntimeError("\nIndeterminate linear system detected while working near variable 2")
+    assert describe(gtsam).startswith("GTSAM: Indeterminate linear system detected")
 
 
 def test_limits_estimates_follow_the_sizes():

@@ -144,6 +144,8 @@ def resolve(name_or_path: str | Path, progress: bool = False) -> tuple[Path, Pat
     """``(log path, relations path or None)`` for a dataset name or a path; ``progress`` as
     in :func:`simulated_path`."""
     key = str(name_or_path)
+    if not key.strip():
+        raise UsageError("an empty log name: give a log path or a dataset name")
     if recipe(key) is not None:
         return simulated_path(key, progress), None
     if key in REAL:

@@ -126,6 +126,11 @@ def _explain(exc: BaseException) -> str:
         return f"not valid YAML: {text}"
     if name == "JSONDecodeError":
         return f"not valid JSON: {text}"
+    if "Indeterminate linear system" in text:  # GTSAM's word for a singular system
+        return (
+            f"GTSAM: {text} (a variable that the factors do not pin down, or an information "
+            "matrix of extreme magnitude)"
+        )
     if name == "LinAlgError":
         return f"a numerical failure (numpy.linalg: {text})"
     return f"{name}: {text}" if text else name
