@@ -437,3 +437,12 @@ def test_result_json_is_strict_json_and_loads_back_its_undefined_figures(tmp_pat
     back = RunResult.load(folder)
     assert math.isnan(back.metrics["zeta_1800s"])
     assert back.metrics["E_m"] == result.metrics["E_m"]
+
+
+def test_a_whisker_log_with_a_huge_value_is_refused(tmp_path, inputs):
+    from tslam.logs import whisker
+
+    log = whisker.load(inputs / "small.npz")
+    log.odom_raw[7, 0] = 1e200  # finite, but its square is not
+    with pytest.raises(FormatError, match=r"'odom_raw' has a value of 1e154 or more at \[7, 0\]"):
+        whisker.save(log, tmp_path / "huge.npz")

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tslam.errors import FormatError
+from tslam.errors import MAX_MAGNITUDE, FormatError
 from tslam.robot.array import WhiskerArray
 
 FORMAT_NAME = "tslam-whisker-log"
@@ -140,6 +140,22 @@ def validate(log: WhiskerLog, path) -> None:
             _fail(
                 path, f"array '{name}' has a non-finite value at {_first_bad(~np.isfinite(value))}"
             )
+    for name in (
+        "t",
+        "odom_raw",
+        "sweep_tips",
+        "deflection",
+        "pose_gt",
+        "contact_est",
+        "contact_true",
+    ):
+        value = getattr(log, name)
+        if value is None:
+            continue
+        with np.errstate(invalid="ignore"):
+            huge = np.abs(value) >= MAX_MAGNITUDE
+        if np.any(huge):
+            _fail(path, f"array '{name}' has a value of 1e154 or more at {_first_bad(huge)}")
     dt = np.diff(log.t)
     if np.any(dt <= 0):
         i = int(np.argmax(dt <= 0)) + 1
