@@ -55,6 +55,6 @@ def test_exploration_covers_more_of_the_building_than_wall_following_or_attentio
     explore = coverage("exploration")
     for other in ("wall-following", "attention"):
         swept, visited = coverage(other)
-        # Measured (seed 1, 400 whisks): swept 0.177 against 0.034 (wall following) and 0.037
-        # (attention); visited 0.053 against 0.008 and 0.014.
+        # Measured (seed 1, 400 whisks): swept 0.173 against 0.034 (wall following) and 0.037
+        # (attention); visited 0.044 against 0.008 and 0.014.
         assert explore[0] > 2 * swept and explore[1] > 2 * visited

@@ -162,3 +162,34 @@ def test_a_bad_odometry_choice_in_an_arena_file_is_named():
         Arena.from_dict({**d, "odometry": {"model": "gps"}})
     with pytest.raises(FormatError, match="odometry.alpha must be four numbers"):
         Arena.from_dict({**d, "odometry": {"model": "motion", "alpha": [0.1, -1, 0, 0]}})
+
+
+def winding_inside(point, vertices) -> bool:
+    """A plain-loop oracle: the winding number of a polygon about a point is not zero."""
+    angle = 0.0
+    for a, b in zip(vertices, np.roll(vertices, -1, 0), strict=True):
+        u, v = a - point, b - point
+        angle += np.arctan2(u[0] * v[1] - u[1] * v[0], u @ v)
+    return abs(angle) > np.pi
+
+
+@pytest.mark.parametrize("name", ["hex-room", "l-room", "building"])
+def test_points_level_with_a_vertex_are_inside_exactly_when_the_oracle_says(name):
+    arena = load_arena(name)
+    wall = arena.wall.vertices
+    rng = np.random.default_rng(1)
+    x0, x1, y0, y1 = arena.bounds
+    # Every vertex height of every shape (where q0 + e rounding used to count two crossings),
+    # and random heights.
+    polygons = [o.vertices for o in arena.obstacles if hasattr(o, "vertices")]
+    circles = [o for o in arena.obstacles if not hasattr(o, "vertices")]
+    heights = np.concatenate([wall[:, 1], *[v[:, 1] for v in polygons], rng.uniform(y0, y1, 20)])
+    xs = rng.uniform(x0 - 0.2, x1 + 0.2, size=(len(heights), 15))
+    points = np.stack([xs, np.repeat(heights[:, None], 15, 1)], -1).reshape(-1, 2)
+    solid = arena.is_solid(points)
+    for p, s in zip(points, solid, strict=True):
+        inside_obstacle = any(winding_inside(p, v) for v in polygons) or any(
+            np.hypot(*(p - c.center)) < c.radius for c in circles
+        )
+        on_edge = np.abs(arena.clearance(p)) < 1e-9
+        assert on_edge or s == (not winding_inside(p, wall) or inside_obstacle), p

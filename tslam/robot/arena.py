@@ -128,6 +128,12 @@ def points_in_polygon(points, q0, e, polygon_index, n_polygons) -> np.ndarray:
     """
     pts = np.asarray(points, float)[..., None, :]
     y0, y1 = q0[:, 1], q0[:, 1] + e[:, 1]
+    if len(q0) and np.all(np.diff(polygon_index) >= 0):
+        # Each edge ends exactly where the next one starts (q0 + e can differ in the last bit),
+        # so that a point level with a vertex counts one straddling edge there, not two.
+        k = np.arange(len(q0))
+        last = np.append(polygon_index[1:] != polygon_index[:-1], True)
+        y1 = q0[np.where(last, np.searchsorted(polygon_index, polygon_index), k + 1), 1]
     straddle = (y0 > pts[..., 1]) != (y1 > pts[..., 1])
     with np.errstate(invalid="ignore", divide="ignore"):
         x_cross = q0[:, 0] + (pts[..., 1] - y0) / e[:, 1] * e[:, 0]

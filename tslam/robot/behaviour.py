@@ -288,7 +288,9 @@ class FrontierExploration:
 
     While under way, a contact straight ahead (within ``bump_m`` of the nose, within 30 deg of
     the heading) hands the whisk to attention, so the head still orients to what it touches and
-    the touched cells reroute the next plan. Like inhibition of return, the grid uses the true
+    the touched cells reroute the next plan. A head that has not moved for two whisks in a row is
+    wedged: it backs 5 cm straight out, or turns at random by up to 60 deg, in turn, until it
+    moves (and a goal it was blocked on is given up). Like inhibition of return, the grid uses the true
     pose: the head's short-term kinematics are taken as exact; only the odometry is noisy.
     """
 
@@ -315,6 +317,7 @@ class FrontierExploration:
         self._goal: tuple[int, int] | None = None
         self._goal_age = 0
         self._last_pose = None
+        self._blocked = 0  # whisks in a row without moving
         self.last_target_kind = "none"
 
     _FREE, _TOUCHED = 1, 2
@@ -379,6 +382,16 @@ class FrontierExploration:
         pose = np.asarray(pose, float)
         self._sense(pose, whisk)
         attended = self.attention.choose(pose, whisk)  # keeps its memory (and draws) every whisk
+        # A head that did not move since the last whisk is blocked (wedged in a corner, say).
+        blocked = self._last_pose is not None and np.allclose(pose, self._last_pose, atol=1e-3)
+        self._last_pose = pose.copy()
+        self._blocked = self._blocked + 1 if blocked else 0
+        if self._blocked >= 2:
+            # Still stuck: back straight out the way the head faces from, or turn at random.
+            self.last_target_kind = "escape"
+            if self._blocked % 2 == 0:
+                return np.array([-0.05, 0.0, 0.0])
+            return np.array([0.0, 0.0, self.rng.uniform(-np.pi / 3, np.pi / 3)])
         pts = whisk.contact_est[whisk.contact]
         ahead = (np.hypot(pts[:, 0], pts[:, 1]) < s["bump_m"] + 0.16) & (
             np.abs(np.arctan2(pts[:, 1], pts[:, 0])) < np.radians(30)
@@ -388,9 +401,6 @@ class FrontierExploration:
             return attended
         here = self._cell(pose[:2])
         self._goal_age += 1
-        # A head that did not move since the last whisk is blocked: give the goal up at once.
-        blocked = self._last_pose is not None and np.allclose(pose, self._last_pose, atol=1e-3)
-        self._last_pose = pose.copy()
         if self._goal is not None and (
             not self._is_frontier(self._goal) or self._goal_age > s["patience"] or blocked
         ):
