@@ -393,6 +393,7 @@ def test_an_unexpected_error_names_what_was_being_done():
     assert describe(UsageError("plain\nsecond line")) == "plain"
     gtsam = RuntimeError("\nIndeterminate linear system detected while working near variable 2")
     assert describe(gtsam).startswith("GTSAM: Indeterminate linear system detected")
+    assert describe(IndexError("map::at")).startswith("GTSAM failed looking up a variable")
 
 
 def test_limits_estimates_follow_the_sizes():

@@ -297,3 +297,30 @@ def test_a_hang_is_caught(tmp_path):
 
     with pytest.raises(AssertionError, match="Hang"):
         fuzz("slow", b"x", slow, lambda out: None, tmp_path, ".x", seed=0, n_cases=1)
+
+
+def test_fuzz_the_graph_command(tmp_path, capsys):
+    """Mutated g2o files through ``tslam graph`` in-process, optimisation included: exit 0 with
+    strict JSON and a finite cost, or one line that is not a foreign exception's name."""
+    import re
+
+    from tslam import cli
+
+    rng = random.Random(SEED_BASE * 1000 + 10)
+    raw = re.compile(r"\b[A-Z]\w*(Error|Exception)\b: ")
+    failures = []
+    path = tmp_path / "case.g2o"
+    for case in range(N_CASES // 2):
+        path.write_bytes(mutate(_g2o_base(), rng))
+        robust = ["--robust", "gnc"] if case % 2 else []
+        status = cli.main(["graph", str(path), "--json", *robust])
+        out, err = capsys.readouterr()
+        lines = [line for line in err.splitlines() if not line.startswith("WARNING")]
+        if status == 0:
+            cost = json.loads(out, parse_constant=lambda c: math.nan)["cost"]
+            ok = cost is not None and math.isfinite(cost) and not lines
+        else:
+            ok = status in (1, 2) and len(lines) == 1 and not raw.search(lines[0])
+        if not ok:
+            failures.append((case, status, lines[:2], path.read_bytes()[:120]))
+    assert not failures, failures[:3]

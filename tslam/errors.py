@@ -131,6 +131,11 @@ def _explain(exc: BaseException) -> str:
             f"GTSAM: {text} (a variable that the factors do not pin down, or an information "
             "matrix of extreme magnitude)"
         )
+    if text == "map::at" and isinstance(exc, IndexError):  # a C++ std::out_of_range, from GTSAM
+        return (
+            "GTSAM failed looking up a variable (std::map::at): its LAGO initialisation fails "
+            "so on some graphs"
+        )
     if name == "LinAlgError":
         return f"a numerical failure (numpy.linalg: {text})"
     return f"{name}: {text}" if text else name
