@@ -211,8 +211,7 @@ def test_smooth_with_re_solves_the_batch_over_given_loops():
     be, _, smooth = run_backend(steps, truth)
     added = [lp for lp in be.loops() if lp.status == "added"]
     assert len(added) > 10
-    # the same optimum from iSAM2's current estimate: equal to LM's stopping tolerance
-    np.testing.assert_allclose(be.smooth_with(added), smooth, atol=1e-7)
+    np.testing.assert_allclose(be.smooth_with(added), smooth, atol=1e-9)
     np.testing.assert_allclose(be.smooth_with([]), geometry.integrate(truth[0], odo), atol=1e-6)
     true_loops = [
         dataclasses.replace(lp, z=geometry.ominus(truth[lp.k], truth[lp.j])) for lp in added

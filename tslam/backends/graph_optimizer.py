@@ -701,15 +701,23 @@ class IncrementalOptimizer:
     are those of iSAM2 after the last update.
     """
 
-    def __init__(self, relinearize_threshold: float = 0.01, relinearize_skip: int = 1):
+    def __init__(
+        self,
+        relinearize_threshold: float = 0.01,
+        relinearize_skip: int = 1,
+        factorization: str = "cholesky",
+    ):
+        """``factorization``: ``"cholesky"`` (gtsam's default) or ``"qr"``, slower but it
+        survives a long unclosed chain (the Freiburg clinic log: a 2000 m^2 position marginal
+        after 3,560 scans against a 1e-6 m gauge), where Cholesky's squared conditioning stops
+        with "Indeterminate linear system"."""
         gtsam = _gtsam()
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(relinearize_threshold)
         params.relinearizeSkip = relinearize_skip
-        # QR, not Cholesky: a long chain's marginals (the Freiburg clinic log: 2000 m^2 after
-        # 3,560 scans against a 1e-6 m gauge) square the condition number past what
-        # Cholesky's pivots survive ("Indeterminate linear system" on a plain odometry chain).
-        params.setFactorization("QR")
+        if factorization not in ("cholesky", "qr"):
+            raise TslamError(f"unknown factorization {factorization!r}: use cholesky or qr")
+        params.setFactorization("QR" if factorization == "qr" else "CHOLESKY")
         self._isam = gtsam.ISAM2(params)
         self._new = _Graph()
         self._estimate = None

@@ -163,6 +163,11 @@ class Settings(pydantic.BaseModel):
     robust_kernel: Literal["cauchy", "huber", "dcs", "geman-mcclure", "tukey", "none"] = "cauchy"
     robust_param: float = pydantic.Field(1.0, gt=0)
     isam_relinearize_threshold: float = pydantic.Field(0.01, gt=0)
+    isam_factorization: Literal["cholesky", "qr"] = pydantic.Field(
+        "cholesky",
+        description="iSAM2's factorisation: qr survives long unclosed chains (laser logs) "
+        "where cholesky stops with an indeterminate system",
+    )
     isam_extra_iterations: int = pydantic.Field(1, ge=0, description="after a loop")
     loop_information: Literal["full", "observed"] = pydantic.Field(
         "full",
@@ -234,7 +239,10 @@ class PoseGraph:
     def __init__(self, context: RunContext, rng: np.random.Generator, **settings):
         self.s = Settings(**settings)
         self.context = context
-        self.opt = IncrementalOptimizer(relinearize_threshold=self.s.isam_relinearize_threshold)
+        self.opt = IncrementalOptimizer(
+            relinearize_threshold=self.s.isam_relinearize_threshold,
+            factorization=self.s.isam_factorization,
+        )
         self._scan_odometry = None
         if self.s.odometry_source == "scan-match":
             from tslam import scan_odometry
