@@ -447,3 +447,15 @@ def test_a_whisker_log_with_a_huge_value_is_refused(tmp_path, inputs):
     log.odom_raw[7, 0] = 1e200  # finite, but its square is not
     with pytest.raises(FormatError, match=r"'odom_raw' has a value of 1e154 or more at \[7, 0\]"):
         whisker.save(log, tmp_path / "huge.npz")
+
+
+@pytest.mark.parametrize("n_whisks", [1, 2])
+def test_stats_of_a_one_or_two_whisk_log_is_strict_json(tmp_path, capsys, n_whisks):
+    from tslam.robot.simulator import simulate_to_file
+
+    log = simulate_to_file(n_whisks=n_whisks, seed=0, out=tmp_path / "tiny.npz")
+    assert cli.main(["stats", str(log), "--json"]) == 0
+    captured = capsys.readouterr()
+    out = _strict_json(captured.out)
+    assert out["whisk_period_s"] is None if n_whisks == 1 else out["whisk_period_s"] > 0
+    assert captured.err == ""
