@@ -111,3 +111,57 @@ def test_many_poses_to_gtsam_and_back():
     poses = np.array([[0.0, 1.0, 0.5], [2.0, -1.0, -3.0], [0.5, 0.5, 3.0]])
     back = geometry.from_gtsam(geometry.to_gtsam(poses))
     np.testing.assert_allclose(back, poses, atol=1e-12)
+
+
+def test_one_point_aligns_by_translation_alone():
+    h = geometry.align_2d([[1.0, 2.0]], [[4.0, -1.0]])
+    np.testing.assert_allclose(h, [3.0, -3.0, 0.0], atol=1e-12)
+
+
+def test_coincident_points_align_without_a_turn():
+    # every point in one place: no direction to fix a rotation by, so none is applied
+    h = geometry.align_2d([[1.0, 1.0]] * 3, [[2.0, 3.0]] * 3)
+    np.testing.assert_allclose(h, [1.0, 2.0, 0.0], atol=1e-12)
+
+
+def test_no_points_to_align_is_refused():
+    with pytest.raises(TslamError, match="no points"):
+        geometry.align_2d(np.zeros((0, 2)), np.zeros((0, 2)))
+
+
+@pytest.mark.parametrize("turn", [np.pi / 2, -np.pi / 2])
+def test_an_exact_quarter_turn_is_aligned(turn):
+    # the centred point sets' dot product is exactly 0 here: the turn is all in the cross term
+    src = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    dst = src @ geometry.rotation_matrix(turn).T
+    h = geometry.align_2d(src, dst)
+    np.testing.assert_allclose(h, [0.0, 0.0, turn], atol=1e-12)
+
+
+def test_weighted_alignment_ignores_a_zero_weight_outlier():
+    src = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [5.0, 5.0]])
+    dst = geometry.transform_points(np.array([1.0, -2.0, 0.7]), src)
+    dst[3] += [3.0, -4.0]
+    h = geometry.align_2d(src, dst, weights=[1.0, 1.0, 1.0, 0.0])
+    np.testing.assert_allclose(h, [1.0, -2.0, 0.7], atol=1e-12)
+
+
+@pytest.mark.parametrize("n_times", [2, 4])
+def test_to_tum_refuses_a_different_number_of_times(n_times):
+    with pytest.raises(TslamError, match="timestamps"):
+        geometry.to_tum(np.arange(n_times), np.zeros((3, 3)))
+
+
+def test_poses_with_four_columns_are_refused():
+    with pytest.raises(TslamError, match="shape"):
+        geometry.compose(np.zeros((2, 4)), np.zeros((2, 4)))
+
+
+def test_composition_over_two_leading_axes_is_element_by_element():
+    rng = np.random.default_rng(5)
+    a, d = rng.normal(size=(2, 4, 3)), rng.normal(size=(2, 4, 3))
+    out = geometry.compose(a, d)
+    assert out.shape == (2, 4, 3)
+    for i in range(2):
+        for j in range(4):
+            np.testing.assert_allclose(out[i, j], geometry.compose(a[i, j], d[i, j]), atol=1e-12)
