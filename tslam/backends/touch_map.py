@@ -4,6 +4,9 @@ Every keyframe's submap (its last ``submap_steps`` whisks placed by odometry) is
 against the **map**: every contact of the whisks at least ``map_min_gap`` steps older, placed
 at the graph's current estimate, within ``map_radius_m`` of the keyframe. Each visit to an
 object adds to that map, so an obstacle seen on twenty passes is matched against all of them.
+The whisks less than ``far_gap`` steps older (the recent passes: tracking) and the older ones
+(returns) are two maps, matched apart: with both in one, a return's correction would be pulled
+back onto the recent, drifted copy of the same surface.
 
 The match (:func:`tslam.scan_matching.match`: correlative search in a window of the estimate's
 uncertainty, then ICP) is refined by point-to-line Gauss-Newton steps, and its information is
@@ -21,7 +24,9 @@ and each group with ``min_anchor_points`` becomes one between factor from the ke
 group's median step (the anchor) to this keyframe, with the group's own thresholded Hessian:
 a box seen long ago pulls its own pass, the wall behind pulls the recent one. The factors carry
 the back-end's robust kernel. The match is accepted on score, overlap, an innovation test in
-the kept subspace, and ambiguity unless the runner-up lies along the blind directions (a ridge).
+the kept subspace (against the estimate's uncertainty relative to the map plus the match's), and
+ambiguity: a runner-up peak more than ``ridge_m`` from the best *in the kept directions* rejects
+the match; one along the blind directions is the ridge they already leave free.
 The back-end never reads the true geometry.
 """
 
