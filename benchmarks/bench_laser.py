@@ -363,15 +363,6 @@ def bench(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     name = name or log_name(log)
-    path, shipped = datasets.resolve(log)
-    rel_path = relations if relations is not None else shipped
-    clog = carmen.read_carmen(path)
-    cfg = laser.load_config(config)
-    rel = relations_io.read_relations(rel_path) if rel_path is not None else None
-    src = sources.laser_source(clog, str(log), rel, max_steps, config=cfg)
-    scans = laser.Scans(clog, cfg.front_end, src.n_steps)
-    # a stochastic method's row is its median run: by relation error, else by contradiction
-    rank = "trans_abs_mean_m" if rel is not None else "contradiction"
     results = {}
     wall = {}
     # run folders (tens of MB) go beside the results, or to the ignored out/ for the defaults
@@ -379,6 +370,7 @@ def bench(
         (REPO / "out" / f"bench_{name}_runs") if out_dir == RESULTS else out_dir / f"runs_{name}"
     )
     per_seed: dict[str, list] = {}
+    all_runs: dict[str, list] = {}
     for method in methods:
         seeds = list(range(seed, seed + n_seeds)) if method in STOCHASTIC else [seed]
         runs = []
@@ -401,19 +393,32 @@ def bench(
             else:
                 run_one(log, method, run_dir, relations, config, max_steps, sd)
             res = RunResult.load(run_dir)
-            row = _row(res, scans)
-            runs.append((sd, res, time.perf_counter() - t0, row))
+            runs.append((sd, res, time.perf_counter() - t0))
             if progress:
+                row = _row(res)
                 print(
                     f"{name}: {method:>15} seed {sd}: {_cell(row['trans_abs_mean_m'], '.4f')} m, "
-                    f"contradiction {row['contradiction']:.3f}, CPU {row['cpu_s']:.1f} s, "
-                    f"{row['peak_rss_mb']:.0f} MB"
+                    f"CPU {row['cpu_s']:.1f} s, {row['peak_rss_mb']:.0f} MB"
                 )
-        order = sorted(runs, key=lambda r: r[3][rank])
+        all_runs[method] = runs
+    # The log's scans only now: a child started later would inherit this process's peak RSS
+    # (Linux keeps ru_maxrss across exec), and the scans of a long log take a gigabyte.
+    path, shipped = datasets.resolve(log)
+    rel_path = relations if relations is not None else shipped
+    clog = carmen.read_carmen(path)
+    cfg = laser.load_config(config)
+    rel = relations_io.read_relations(rel_path) if rel_path is not None else None
+    src = sources.laser_source(clog, str(log), rel, max_steps, config=cfg)
+    scans = laser.Scans(clog, cfg.front_end, src.n_steps)
+    # a stochastic method's row is its median run: by relation error, else by contradiction
+    rank = "trans_abs_mean_m" if rel is not None else "contradiction"
+    for method, runs in all_runs.items():
+        rows = [(sd, res, wall_s, _row(res, scans)) for sd, res, wall_s in runs]
+        order = sorted(rows, key=lambda r: r[3][rank])
         _, results[method], wall[method], _ = order[(len(order) - 1) // 2]
         per_seed[method] = [
             {"seed": sd, **{k: v for k, v in row.items() if k not in ("settings", "diagnostics")}}
-            for sd, _, _, row in runs
+            for sd, _, _, row in rows
         ]
     load = os.getloadavg()[0]
     summary = {
