@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from tslam import geometry, resampling
+from tslam import geometry, metrics, resampling
 from tslam.errors import TslamError
 
 
@@ -165,3 +165,33 @@ def test_composition_over_two_leading_axes_is_element_by_element():
     for i in range(2):
         for j in range(4):
             np.testing.assert_allclose(out[i, j], geometry.compose(a[i, j], d[i, j]), atol=1e-12)
+
+
+# ---------------------------------------------------------------- metrics
+def test_one_pose_is_scored_and_no_pose_is_refused():
+    e, _ = metrics.absolute_errors([[1.0, 2.0, 0.0]], [[1.5, 2.0, 0.0]])
+    np.testing.assert_allclose(e, [0.0], atol=1e-12)  # one point aligns exactly
+    with pytest.raises(TslamError, match="no poses"):
+        metrics.absolute_errors(np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+def test_matching_against_no_times_finds_nothing():
+    assert metrics.match_times([0.0, 1.0], [], 0.1).tolist() == [-1, -1]
+
+
+def test_zeta_longer_than_the_run_is_undefined_and_says_so(caplog):
+    gt = np.c_[np.arange(3.0), np.zeros(3), np.zeros(3)]
+    with caplog.at_level("WARNING", logger="tslam.metrics"):
+        assert np.isnan(metrics.zeta(gt, gt, gt, 3))
+    assert "undefined" in caplog.text
+
+
+def test_evaluate_scores_zeta_on_two_poses():
+    # one interval: the truth moves 1 m, the input 2 m, the estimate 1.5 m: zeta = 0.5 / 1
+    t = np.array([0.0, 1.0])
+    line = lambda xs: np.c_[xs, np.zeros(2), np.zeros(2)]  # noqa: E731
+    out = metrics.evaluate(
+        t, line([0.0, 1.5]), reference=(t, line([0.0, 1.0])), odometry=(t, line([0.0, 2.0])),
+        zeta_interval_s=1.0,
+    )  # fmt: skip
+    assert out["zeta_1s"] == pytest.approx(0.5)
