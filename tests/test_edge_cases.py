@@ -75,6 +75,8 @@ def test_residual_resampling_by_hand():
     np.testing.assert_allclose(copies / grid, [0.4, 0.8, 1.2, 1.6], atol=4 / grid)
     # a draw of 0.65 falls in the third particle's residual share, [0.6, 0.7)
     assert resampling.residual_resample(w, FixedUniform(0.65)).tolist() == [2, 2, 2, 3]
+    # N w = 0.6, 1.4: one whole copy and one draw, shares 0.6 and 0.4
+    assert resampling.residual_resample([0.3, 0.7], FixedUniform(0.5)).tolist() == [0, 1]
 
 
 # ---------------------------------------------------------------- geometry
@@ -195,3 +197,27 @@ def test_evaluate_scores_zeta_on_two_poses():
         zeta_interval_s=1.0,
     )  # fmt: skip
     assert out["zeta_1s"] == pytest.approx(0.5)
+
+
+def test_a_time_just_after_the_first_reference_time_matches_it():
+    assert metrics.match_times([1.0], [0.0, 10.0], 2.0).tolist() == [0]
+
+
+def test_evaluate_at_one_instant_leaves_zeta_undefined():
+    t = np.array([5.0, 5.0])
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    out = metrics.evaluate(t, poses, reference=(t, poses), odometry=(t, poses))
+    assert np.isnan(out["zeta_1800s"])
+
+
+def test_evaluate_says_why_omega_needs_a_reference(caplog):
+    t = np.arange(3.0)
+    poses = np.zeros((3, 3))
+    with caplog.at_level("INFO", logger="tslam.metrics"):
+        out = metrics.evaluate(t, poses, odometry=(t, poses))
+    assert out == {} and "need both" in caplog.text
+
+
+def test_poses_with_four_columns_are_not_scored():
+    with pytest.raises(TslamError, match="shape"):
+        metrics.absolute_errors(np.zeros((2, 4)), np.zeros((2, 4)))
