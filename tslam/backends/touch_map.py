@@ -74,7 +74,7 @@ class MapSettings(pydantic.BaseModel):
     search_icp: bool = pydantic.Field(
         True, description="ICP (the graph's icp_method) after the search, before the GN steps"
     )
-    anchor_steps: int = pydantic.Field(50, ge=1, description="map whisks grouped per factor")
+    anchor_steps: int = pydantic.Field(100, ge=1, description="map whisks grouped per factor")
     min_anchor_points: int = pydantic.Field(5, ge=1, description="correspondences per factor")
     min_score: float = pydantic.Field(0.5, description="correlative score to accept")
     min_overlap: float = pydantic.Field(0.6, ge=0, le=1)
