@@ -459,3 +459,14 @@ def test_stats_of_a_one_or_two_whisk_log_is_strict_json(tmp_path, capsys, n_whis
     out = _strict_json(captured.out)
     assert out["whisk_period_s"] is None if n_whisks == 1 else out["whisk_period_s"] > 0
     assert captured.err == ""
+
+
+def test_saving_a_result_over_another_removes_the_old_runs_files(tmp_path, inputs):
+    from tslam.run import run
+
+    folder = run(inputs / "small.npz", "pf", {"n_particles": 4}).save(tmp_path / "r")
+    assert (folder / "map.npz").exists()
+    with pytest.raises(UsageError, match="holds another run"):
+        run(inputs / "small.npz", "dead-reckoning").save(folder, overwrite=False)
+    run(inputs / "small.npz", "dead-reckoning").save(folder)  # a library caller replaces it
+    assert not (folder / "map.npz").exists() and not (folder / "poses_smoothed.tum").exists()

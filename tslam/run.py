@@ -154,10 +154,10 @@ class RunResult:
             "n_steps": int(len(self.t)),
         }
 
-    def save(self, folder: str | Path, overwrite: bool = False) -> Path:
-        """Write the result's folder. A folder that already holds a run's files is refused
-        (:func:`check_out_folder`) unless ``overwrite``, which removes those files first, so
-        no file of the old run stays beside the new one's."""
+    def save(self, folder: str | Path, overwrite: bool = True) -> Path:
+        """Write the result's folder. The files of a run already in it are removed first, so
+        none of the old run's stays beside the new one's; ``overwrite=False`` refuses such a
+        folder instead (:func:`check_out_folder`; ``tslam run`` without ``--overwrite``)."""
         from tslam.logs.tum import write_tum
 
         folder = Path(folder)
