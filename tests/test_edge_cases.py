@@ -9,6 +9,7 @@ import pytest
 
 from tslam import geometry, metrics, resampling
 from tslam.errors import TslamError
+from tslam.logs.relations import Relations
 
 
 class FixedUniform:
@@ -135,7 +136,7 @@ def test_no_points_to_align_is_refused():
 def test_an_exact_quarter_turn_is_aligned(turn):
     # the centred point sets' dot product is exactly 0 here: the turn is all in the cross term
     src = np.array([[1.0, 0.0], [-1.0, 0.0]])
-    dst = src @ geometry.rotation_matrix(turn).T
+    dst = np.array([[0.0, 1.0], [0.0, -1.0]]) * np.sign(turn)  # written out: cos is not 0
     h = geometry.align_2d(src, dst)
     np.testing.assert_allclose(h, [0.0, 0.0, turn], atol=1e-12)
 
@@ -218,6 +219,38 @@ def test_evaluate_says_why_omega_needs_a_reference(caplog):
     assert out == {} and "need both" in caplog.text
 
 
-def test_poses_with_four_columns_are_not_scored():
+@pytest.mark.parametrize("shape", [(2, 4), (3,)])
+def test_poses_of_another_shape_are_not_scored(shape):
     with pytest.raises(TslamError, match="shape"):
-        metrics.absolute_errors(np.zeros((2, 4)), np.zeros((2, 4)))
+        metrics.absolute_errors(np.zeros(shape), np.zeros(shape))
+
+
+def test_relation_errors_warn_only_when_nothing_is_scored(caplog):
+    t = np.array([0.0, 1.0])
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    with caplog.at_level("WARNING", logger="tslam.metrics"), warnings.catch_warnings():
+        warnings.simplefilter("error")  # one relation: its sample std is NaN, silently
+        one = metrics.relation_errors(t, poses, Relations([0.0], [1.0], [[1.0, 0.0, 0.0]]))
+    assert one["relations_n"] == 1 and np.isnan(one["relations_trans_abs_std_m"])
+    assert caplog.text == ""
+    with caplog.at_level("WARNING", logger="tslam.metrics"):
+        metrics.relation_errors(t, poses, Relations([9.0], [10.0], [[1.0, 0.0, 0.0]]))
+    assert "no relation" in caplog.text
+
+
+def test_interval_steps_refuses_one_time_and_times_that_run_backwards():
+    with pytest.raises(TslamError, match="at least 2"):
+        metrics.interval_steps([1.0], 10.0)
+    with pytest.raises(TslamError, match="not a positive time"):
+        metrics.interval_steps([3.0, 2.0, 1.0], 10.0)
+
+
+def test_error_series_notes_unmatched_poses_only_when_there_are_some(caplog):
+    t = np.arange(4.0)
+    poses = np.zeros((4, 3))
+    with caplog.at_level("INFO", logger="tslam.metrics"):
+        metrics.error_series(t, poses, (t, poses))
+    assert "matched" not in caplog.text
+    with caplog.at_level("INFO", logger="tslam.metrics"):
+        metrics.error_series(t, poses, (t[:3], poses[:3]))
+    assert "3 of 4 estimated poses matched" in caplog.text
