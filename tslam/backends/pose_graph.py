@@ -92,7 +92,9 @@ class Settings(pydantic.BaseModel):
         0.5, gt=0, le=1, description="match_region=observed: least fraction of contacts inside"
     )
     min_submap_points: int = pydantic.Field(20, ge=3, description="fewer: not matched")
-    min_odometry_sigma: tuple[float, float, float] = (1e-4, 1e-4, 1e-4)
+    min_odometry_sigma: tuple[float, float, float] = pydantic.Field(
+        (1e-4, 1e-4, 1e-4), description="floor of the odometry factors' sigmas (m, m, rad)"
+    )
     front_end: Literal["submaps", "map"] = pydantic.Field(
         "submaps",
         description="loop closures between keyframe submaps (candidates, matching, "
@@ -108,7 +110,9 @@ class Settings(pydantic.BaseModel):
         "increment (tslam.scan_odometry, laser logs)",
     )
     # matching
-    field_resolution_m: float = pydantic.Field(0.01, gt=0)
+    field_resolution_m: float = pydantic.Field(
+        0.01, gt=0, description="cell of the matcher's likelihood field"
+    )
     field_sigma_m: float = pydantic.Field(0.02, gt=0, description="likelihood field width")
     free_weight: float = pydantic.Field(0.5, ge=0, description="free points crossing contacts")
     search_levels: int = pydantic.Field(3, ge=0, description="branch-and-bound levels")
@@ -116,16 +120,26 @@ class Settings(pydantic.BaseModel):
     distinct_theta: float = pydantic.Field(0.15, gt=0, description="runner-up peak angle")
     icp_method: Literal[
         "point-to-line", "point-to-point", "open3d-point-to-point", "open3d-point-to-plane", "none"
-    ] = "point-to-line"
-    icp_max_distance_m: float = pydantic.Field(0.04, gt=0)
-    overlap_distance_m: float = pydantic.Field(0.02, gt=0)
+    ] = pydantic.Field("point-to-line", description="refinement after the correlative search")
+    icp_max_distance_m: float = pydantic.Field(0.04, gt=0, description="ICP correspondence gate")
+    overlap_distance_m: float = pydantic.Field(
+        0.02, gt=0, description="a source point this close to the reference overlaps it"
+    )
     point_sigma_m: float = pydantic.Field(0.02, gt=0, description="per point, information")
     independent_points: float = pydantic.Field(
         10.0, gt=0, description="a submap's points count as this many, information"
     )
-    match_covariance: Literal["sampled", "hessian"] = "sampled"
-    match_min_sigma: tuple[float, float, float] = (0.01, 0.01, 0.03)
-    match_max_sigma: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    match_covariance: Literal["sampled", "hessian"] = pydantic.Field(
+        "sampled",
+        description="a match's covariance: sampled from the search's scores, or the ICP Hessian",
+    )
+    match_min_sigma: tuple[float, float, float] = pydantic.Field(
+        (0.01, 0.01, 0.03), description="floor of a match's sigmas (m, m, rad)"
+    )
+    match_max_sigma: tuple[float, float, float] = pydantic.Field(
+        (1.0, 1.0, 1.0),
+        description="ceiling of a match's sigmas (m, m, rad): a featureless direction's",
+    )
     # candidates
     loop_min_gap: int = pydantic.Field(12, ge=1, description="steps between loop ends")
     far_gap: int = pydantic.Field(200, ge=1, description="loops this long are 'far'")
@@ -138,31 +152,56 @@ class Settings(pydantic.BaseModel):
         "window cannot be brought to overlap: not candidates (None: no such gate)",
     )
     max_candidates: int = pydantic.Field(3, ge=0, description="matches per keyframe")
-    search_sigmas: float = pydantic.Field(3.0, gt=0)
-    search_xy_min_m: float = pydantic.Field(0.05, gt=0)
-    search_xy_max_m: float = pydantic.Field(0.2, gt=0)
-    search_theta_min: float = pydantic.Field(0.1, gt=0)
-    search_theta_max: float = pydantic.Field(0.6, gt=0)
+    search_sigmas: float = pydantic.Field(
+        3.0, gt=0, description="search window, in sigmas of the relative pose's covariance"
+    )
+    search_xy_min_m: float = pydantic.Field(0.05, gt=0, description="smallest search half-width")
+    search_xy_max_m: float = pydantic.Field(
+        0.2,
+        gt=0,
+        description="largest search half-width: bounds the work; at it the window is 'clipped'",
+    )
+    search_theta_min: float = pydantic.Field(0.1, gt=0, description="smallest search half-angle")
+    search_theta_max: float = pydantic.Field(
+        0.6, gt=0, description="largest search half-angle: bounds the work"
+    )
     # verification and robustness
-    min_score: float = pydantic.Field(0.5)
+    min_score: float = pydantic.Field(
+        0.5, description="least match score (mean likelihood field under the source)"
+    )
     early_reject_margin: float | None = pydantic.Field(
         0.1,
         ge=0,
         description="stop a match (no ICP, no information) whose search score is below "
         "min_score minus this; None: never",
     )
-    min_overlap: float = pydantic.Field(0.6, ge=0, le=1)
-    max_ambiguity: float = pydantic.Field(0.85, ge=0)
+    min_overlap: float = pydantic.Field(
+        0.6, ge=0, le=1, description="least fraction of source points near the reference"
+    )
+    max_ambiguity: float = pydantic.Field(
+        0.85, ge=0, description="largest ratio of the distinct runner-up's score to the best's"
+    )
     ridge_chi2: float = pydantic.Field(
         _CHI2_3_99, gt=0, description="runner-up within this of the match covariance: a ridge"
     )
     innovation_chi2: float = pydantic.Field(16.27, gt=0, description="3-dof, 0.999")
-    consistency: Literal["pairwise", "none"] = "pairwise"
+    consistency: Literal["pairwise", "none"] = pydantic.Field(
+        "pairwise",
+        description="a verified loop waits for another it agrees with (pairwise), or is added",
+    )
     consistency_window: int = pydantic.Field(20, ge=1, description="keyframes a loop waits")
-    consistency_chi2: float = pydantic.Field(_CHI2_3_99, gt=0)
-    robust_kernel: Literal["cauchy", "huber", "dcs", "geman-mcclure", "tukey", "none"] = "cauchy"
-    robust_param: float = pydantic.Field(1.0, gt=0)
-    isam_relinearize_threshold: float = pydantic.Field(0.01, gt=0)
+    consistency_chi2: float = pydantic.Field(
+        _CHI2_3_99, gt=0, description="pairwise cycle gate (3 dof)"
+    )
+    robust_kernel: Literal["cauchy", "huber", "dcs", "geman-mcclure", "tukey", "none"] = (
+        pydantic.Field("cauchy", description="loop factors' kernel on the whitened residual")
+    )
+    robust_param: float = pydantic.Field(
+        1.0, gt=0, description="the kernel's scale (whitened units)"
+    )
+    isam_relinearize_threshold: float = pydantic.Field(
+        0.01, gt=0, description="iSAM2 relinearises a variable that moved this much"
+    )
     isam_factorization: Literal["cholesky", "qr"] = pydantic.Field(
         "cholesky",
         description="iSAM2's factorisation: qr survives long unclosed chains (laser logs) "
@@ -187,12 +226,19 @@ class Settings(pydantic.BaseModel):
         "the odometry's by more than this (3-dof chi2 with the odometry covariance)",
     )
     prune_rounds: int = pydantic.Field(3, ge=0, description="re-optimisations after pruning")
-    smoother: Literal["gnc", "lm", "robust-lm"] = "robust-lm"
-    smoother_loops: Literal["added", "verified"] = "added"
+    smoother: Literal["gnc", "lm", "robust-lm"] = pydantic.Field(
+        "robust-lm", description="the batch smoothing after the last step"
+    )
+    smoother_loops: Literal["added", "verified"] = pydantic.Field(
+        "added",
+        description="the loops the batch smoother takes: those added online, or every verified one",
+    )
     # map
     map_extent_m: float | None = pydantic.Field(4.0, gt=0, description="None: fit the points")
-    map_resolution_m: float = pydantic.Field(0.0125, gt=0)
-    p_prior: float = pydantic.Field(0.1, gt=0, lt=1)
+    map_resolution_m: float = pydantic.Field(0.0125, gt=0, description="the output map's cell")
+    p_prior: float = pydantic.Field(
+        0.1, gt=0, lt=1, description="contact probability of an unobserved cell"
+    )
     prior_count: float = pydantic.Field(1.0, gt=0, description="pseudo-observations per cell")
 
 
