@@ -45,3 +45,22 @@ def test_view_refuses_another_suffix_and_says_what_to_install(run_folder, tmp_pa
     monkeypatch.setitem(sys.modules, "rerun", None)  # as if rerun-sdk were not installed
     with pytest.raises(UsageError, match=r"pip install 'tslam\[view\]'"):
         viewer.record(run_folder, tmp_path / "run.rrd")
+
+
+def test_a_graph_run_records_its_keyframes_and_loops(tmp_path):
+    pytest.importorskip("rerun")
+    from rerun.chunk import RrdReader
+
+    from tslam.run import RunResult
+
+    log = simulate_to_file(n_whisks=300, seed=8, out=tmp_path / "log.npz")
+    folder = run(log, "graph", {}).save(tmp_path / "run")
+    loops = RunResult.load(folder).diagnostics["loops"]
+    assert loops, "the log should give the graph some loop to draw"
+    path = viewer.record(folder, tmp_path / "run.rrd", with_contacts=False)
+    schema = str(RrdReader(path).stream().collect().schema())
+    assert "Entity path: /world/graph/keyframes\n" in schema
+    added = any(lp["status"] == "added" for lp in loops)
+    others = any(lp["status"] != "added" for lp in loops)
+    assert ("Entity path: /world/graph/loops/added\n" in schema) == added
+    assert ("Entity path: /world/graph/loops/rejected\n" in schema) == others

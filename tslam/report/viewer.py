@@ -10,10 +10,12 @@ log's seconds), and under ``world/`` (metres, z = 0):
 - ``contacts/now`` and ``free/now``: what the sensor reported at that step, placed at the
   estimate's pose; ``contacts/all``: every contact so far (refreshed like the paths), the map as
   the estimate would draw it;
-- ``errors/position``: the estimate's unaligned position error, where there is ground truth.
+- ``errors/position``: the estimate's unaligned position error, where there is ground truth;
+- ``graph/keyframes`` and ``graph/loops/added``, ``graph/loops/rejected`` (a ``graph`` run):
+  the keyframes so far and every loop matched so far (from the run's diagnostics, as each was
+  found), drawn between the final estimate's poses of its two ends.
 
-What a run folder does not hold (the particle cloud, the graph's keyframes and loops at each
-step) is not in the recording.
+A run folder does not hold the particle filter's cloud, so the recording does not either.
 """
 
 from __future__ import annotations
@@ -40,6 +42,15 @@ def _rerun():
 def _xyz(xy) -> np.ndarray:
     xy = np.asarray(xy, float).reshape(-1, 2)
     return np.column_stack([xy, np.zeros(len(xy))])
+
+
+def _graph_structure(result):
+    """``(keyframe steps or None, loops)`` of a ``graph`` run, from its settings and diagnostics."""
+    loops = list((result.diagnostics or {}).get("loops", []))
+    interval = (result.settings or {}).get("keyframe_interval")
+    if "n_keyframes" not in (result.diagnostics or {}) or not interval:
+        return None, loops
+    return np.arange(0, len(result.poses), int(interval)), loops
 
 
 def record(
@@ -78,6 +89,7 @@ def record(
             ),
             static=True,
         )
+    keyframes, loops = _graph_structure(result)
     series = {"truth": result.ground_truth, "estimate": result.poses, "input": result.odometry}
     series = {k: np.asarray(v, float) for k, v in series.items() if v is not None}
     arrow = 0.05 * max(np.ptp(result.poses[:, 0]), np.ptp(result.poses[:, 1]), 1.0)
@@ -114,6 +126,20 @@ def record(
                         "world/contacts/all",
                         rr.Points3D(_xyz(np.vstack(seen)), colors=[(110, 110, 110)], radii=0.003),
                     )
+        if keyframes is not None and refresh:
+            rec.log(
+                "world/graph/keyframes",
+                rr.Points3D(_xyz(result.poses[keyframes[keyframes <= k], :2]), radii=0.008),
+            )
+        if loops and any(lp["k"] == k for lp in loops):
+            for status, colour in (("added", (214, 39, 40)), ("rejected", (150, 150, 150))):
+                ends = [
+                    _xyz(result.poses[[lp["j"], lp["k"]], :2])
+                    for lp in loops
+                    if lp["k"] <= k and (lp["status"] == "added") == (status == "added")
+                ]
+                if ends:
+                    rec.log(f"world/graph/loops/{status}", rr.LineStrips3D(ends, colors=[colour]))
         if "truth" in series:
             error = float(np.hypot(*(result.poses[k, :2] - series["truth"][k, :2])))
             rec.log("errors/position", rr.Scalars([error]))
