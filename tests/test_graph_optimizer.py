@@ -308,3 +308,18 @@ def test_cli_graph_malformed_file(tmp_path):
     assert out.returncode == 1
     assert f"{path}:3: EDGE_SE2 needs 11 fields" in out.stderr
     assert out.stdout == ""
+
+
+def test_lago_failing_on_a_connected_graph_falls_back_to_odometry(tmp_path):
+    """gtsam's LAGO raises std::map::at on this connected graph (chains 0-1-2 and 3-...-7
+    joined by a loop edge 0-7); the odometry initialisation takes over and says so."""
+    lines = [f"VERTEX_SE2 {i} {i} 0 0" for i in range(8)]
+    info = "1 0 0 1 0 1"
+    edges = [(0, 1), (1, 2), (3, 4), (4, 5), (5, 6), (6, 7)]
+    lines += [f"EDGE_SE2 {i} {j} 1 0 0 {info}" for i, j in edges]
+    lines.append(f"EDGE_SE2 0 7 7 0 0 {info}")
+    path = tmp_path / "lago.g2o"
+    path.write_text("\n".join(lines) + "\n")
+    out = optimize_g2o_file(path)
+    assert out["initial"] == "odometry"
+    assert out["chi2"] == pytest.approx(0.0, abs=1e-9)

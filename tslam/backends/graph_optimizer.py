@@ -495,8 +495,9 @@ class PoseGraphOptimizer:
         """gtsam's ``graph.error(values)``: half the sum of squared whitened residuals."""
         return float(self._g.graph.error(self._g.values))
 
-    def initialise(self, method: str = "lago") -> None:
-        """Replace the current values by an initial guess computed from the factors.
+    def initialise(self, method: str = "lago") -> str:
+        """Replace the current values by an initial guess computed from the factors; returns
+        the method used (``"odometry"`` where LAGO fails, below).
 
         ``"lago"``: gtsam's LAGO (Carlone et al. 2014): orientations from a linear least-squares
         problem over the graph's cycles, then positions by linear least squares given them (run
@@ -518,10 +519,17 @@ class PoseGraphOptimizer:
                     root, self._g.values.atPose2(root), _noise_model((GAUGE_SIGMA,) * 3)
                 )
             )
-            initial = gtsam.lago.initialize(graph)
+            try:
+                initial = gtsam.lago.initialize(graph)
+            except IndexError:
+                # gtsam's LAGO fails with std::map::at on some connected graphs (its spanning
+                # tree misses a key); the spanning-tree composition always works
+                log.warning("LAGO failed on this graph (std::map::at); initialising by odometry")
+                return self.initialise("odometry")
             for k in self.keys():
                 self._g.values.update(int(k), initial.atPose2(int(k)))
-        elif method == "odometry":
+            return "lago"
+        if method == "odometry":
             keys = self.keys()
             edges = np.array([(i, j) for _, i, j in self._g.between]).reshape(-1, 2)
             root = int(keys[0])
@@ -529,8 +537,8 @@ class PoseGraphOptimizer:
                 keys, edges, np.array(self._g.measurements), root, self.estimate(root)
             )
             self.set_initial(keys, poses)
-        else:
-            raise UsageError(f"unknown initialisation {method!r}: use 'lago' or 'odometry'")
+            return "odometry"
+        raise UsageError(f"unknown initialisation {method!r}: use 'lago' or 'odometry'")
 
     def optimize(
         self,
@@ -870,7 +878,7 @@ def optimize_g2o_file(
             opt.initialise("odometry")
             used = "odometry"
         elif initial == "lago":
-            opt.initialise("lago")
+            used = opt.initialise("lago")
     result = opt.optimize("gnc" if robust == "gnc" else "lm")
     for e, k in edge_factor.items():
         inlier[e] = result.weights[k] > 0.5
