@@ -195,7 +195,7 @@ def leaderboard_figure(folder, path) -> Path:
     rows = [r for r in runs(sweep.read_store(folder)) if r["status"] == "ok"]
     worlds = sorted({(r["world"], r["behaviour"]) for r in rows})
     entries = sorted({(r["method"], r["estimate"]) for r in rows})
-    fig, ax = plt.subplots(figsize=(max(6, 1.6 * len(worlds) * max(1, len(entries)) / 3), 4))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.3 * len(worlds)), 4.5))
     width = 0.8 / max(1, len(entries))
     for j, entry in enumerate(entries):
         data, where = [], []
