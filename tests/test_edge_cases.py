@@ -254,3 +254,25 @@ def test_error_series_notes_unmatched_poses_only_when_there_are_some(caplog):
     with caplog.at_level("INFO", logger="tslam.metrics"):
         metrics.error_series(t, poses, (t[:3], poses[:3]))
     assert "3 of 4 estimated poses matched" in caplog.text
+
+
+def test_statistics_of_no_value_and_of_one():
+    assert all(np.isnan(v) for v in metrics.statistics([]).values())
+    one = metrics.statistics([2.0])
+    assert one == {"rmse": 2.0, "mean": 2.0, "median": 2.0, "std": 0.0, "min": 2.0, "max": 2.0}
+
+
+def test_the_nees_bound_is_chi_square_3_at_0999():
+    from scipy.stats import chi2
+
+    assert metrics.NEES_999 == pytest.approx(chi2.ppf(0.999, 3), rel=1e-12)
+
+
+def test_nees_is_undefined_where_the_covariance_is_not_finite():
+    est = np.zeros((2, 3))
+    gt = np.array([[0.1, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    cov = np.stack([np.eye(3) * 0.01, np.full((3, 3), np.nan)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        values = metrics.nees(est, cov, gt)
+    assert values[0] == pytest.approx(1.0) and np.isnan(values[1])

@@ -114,16 +114,19 @@ def sample(session: Path, every: int, only: list | None = None) -> int:
         return len(keep)
 
 
-def run_module(key: str, phase: str, count_only: bool, timeout: float) -> dict:
+def run_module(
+    key: str, phase: str, count_only: bool, timeout: float, recheck: bool = False
+) -> dict:
     """``phase="before"``: the module's sample judged by its tests from before issue 25;
     ``"after"``: the survivors of the before phase judged by those and the tests added since
-    (a superset, so a mutant killed before stays killed)."""
+    (a superset, so a mutant killed before stays killed); with ``recheck``, only the survivors
+    of the last after phase (after adding tests that kill some of them)."""
     module, old_tests, new_tests, every = MODULES[key]
     tests = old_tests if phase == "before" else old_tests + new_tests
     only = None
     if phase == "after":
-        before = json.loads((RESULTS / f"{key}-before.json").read_text())
-        only = before["survivor_specs"]
+        source = "after" if recheck else "before"
+        only = json.loads((RESULTS / f"{key}-{source}.json").read_text())["survivor_specs"]
     copy = scratch_copy()
     env = {**os.environ, "PYTHONPATH": str(copy), "TSLAM_HYPOTHESIS_EXAMPLES": "10"}
     present = " ".join(t for t in tests if (copy / t).exists())
@@ -187,12 +190,15 @@ def main() -> int:
     parser.add_argument("modules", nargs="*", default=["resampling", "geometry", "metrics"])
     parser.add_argument("--phase", choices=["before", "after"], default="after")
     parser.add_argument("--count-only", action="store_true", help="count mutants, run nothing")
+    parser.add_argument(
+        "--recheck", action="store_true", help="after phase: only the last after's survivors"
+    )
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds per test run")
     args = parser.parse_args()
     for key in args.modules:
         if key not in MODULES:
             parser.error(f"unknown module {key!r}: one of {', '.join(MODULES)}")
-        summary = run_module(key, args.phase, args.count_only, args.timeout)
+        summary = run_module(key, args.phase, args.count_only, args.timeout, args.recheck)
         summary.pop("survivor_specs")
         print(json.dumps(summary), flush=True)
     return 0
