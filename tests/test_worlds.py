@@ -11,6 +11,7 @@ from tslam.robot.arena import Arena, load_arena, packaged_maps
 from tslam.robot.array import load_array
 
 NEW_WORLDS = ["l-room", "hex-room", "building"]
+ALPHA_CHOICE = {"model": "motion", "alpha": [0.001, 0.1, 0.0, 1e-05]}
 
 
 def free_components(arena: Arena, cell: float, clearance: float) -> tuple[np.ndarray, int]:
@@ -72,6 +73,9 @@ def test_a_map_round_trips_through_its_files(tmp_path):
     np.testing.assert_allclose(again.origin, drawn.origin)
     np.testing.assert_allclose(again.start, arena.start)
     assert again.odometry == {"model": "motion"}
+    with_alpha = occupancy_map.OccupancyMap(**{**drawn.__dict__, "odometry": ALPHA_CHOICE})
+    path = occupancy_map.write_map(with_alpha, tmp_path / "alpha.yaml")
+    assert occupancy_map.read_map(path).odometry == ALPHA_CHOICE
 
 
 def test_map_server_semantics_negate_thresholds_and_unknown_as_solid(tmp_path):
@@ -107,6 +111,9 @@ def test_bad_map_files_are_named(tmp_path):
         occupancy_map.read_map(bad)
     bad.write_text("image: none.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n")
     with pytest.raises(TslamError, match="cannot read map image"):
+        occupancy_map.read_map(bad)
+    bad.write_text("image: none.pgm\nresolution: 0.05\norigin: [0, 0, 0]\ntslam_odometry: gps\n")
+    with pytest.raises(FormatError, match="odometry must be"):
         occupancy_map.read_map(bad)
 
 

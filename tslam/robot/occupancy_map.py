@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from tslam.errors import FormatError, TslamError
-from tslam.robot.arena import Arena, Polygon
+from tslam.robot.arena import Arena, Polygon, _odometry_from_dict
 
 #: map_server's usual thresholds, used when writing a map.
 OCCUPIED_THRESH = 0.65
@@ -154,6 +154,7 @@ def read_map(yaml_path) -> OccupancyMap:
     negate = int(spec.get("negate", 0))
     if negate not in (0, 1):
         raise FormatError(str(path), f"negate must be 0 or 1, got {spec.get('negate')!r}")
+    odometry = _odometry_from_dict(spec.get("tslam_odometry"), str(path))
     values = _read_image(path.parent / str(spec["image"]))
     p = values / 255.0 if negate else (255.0 - values) / 255.0
     free = p < free_thresh
@@ -169,7 +170,7 @@ def read_map(yaml_path) -> OccupancyMap:
         resolution=float(res),
         origin=np.array(origin[:2], float),
         start=start,
-        odometry=spec.get("tslam_odometry"),
+        odometry=odometry,
         meta={"source": f"map_server map {path.name}", **dict(spec.get("tslam_meta") or {})},
     )
 
@@ -222,11 +223,12 @@ def write_map(occupancy: OccupancyMap, yaml_path, unknown=None, meta: dict | Non
         s = occupancy.start
         x, y, heading = float(s[0]), float(s[1]), float(np.degrees(s[2]))
         lines.append(f"tslam_start: [{x!r}, {y!r}, {heading!r}]")
-    if occupancy.odometry is not None:
-        lines.append(f"tslam_odometry: {{model: {occupancy.odometry['model']}}}")
-    if meta:
-        import yaml
+    import yaml
 
+    if occupancy.odometry is not None:
+        odometry = {"tslam_odometry": dict(occupancy.odometry)}
+        lines.append(yaml.safe_dump(odometry, default_flow_style=None, sort_keys=True).rstrip())
+    if meta:
         lines.append(yaml.safe_dump({"tslam_meta": meta}, sort_keys=True).rstrip())
     path.write_text("\n".join(lines) + "\n")
     return path
