@@ -5,6 +5,7 @@ residuals after smoothing, and the map's free-space contradiction (``tslam.scan_
 
     .venv/bin/python benchmarks/bench_laser.py                       # intel, mit-csail, fr-clinic
     .venv/bin/python benchmarks/bench_laser.py --log my.clf other.clf.bz2
+    .venv/bin/python benchmarks/bench_laser.py --summarise          # the tables, from the stored logs
 
 A log is a path or a shipped name; its relations are the file beside it (``my.relations`` for
 ``my.clf.bz2``) or the shipped ones. Each method runs in its own process pinned to one core (so
@@ -494,6 +495,11 @@ def main(argv=None) -> int:
     )
     p.add_argument("--out", help="results folder (default benchmarks/results)")
     p.add_argument("--name", help="result name (default: laser for several logs, else the log's)")
+    p.add_argument(
+        "--summarise",
+        action="store_true",
+        help="only write the tables across the logs from their stored bench_<log>.json",
+    )
     p.add_argument("--single", help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
@@ -503,29 +509,46 @@ def main(argv=None) -> int:
     if args.relations is not None and len(args.log) > 1:
         p.error("--relations names one log's relations: give one --log")
     out = Path(args.out) if args.out else RESULTS
+    if len(args.log) == 1 and not args.summarise:
+        summary = bench(
+            args.log[0],
+            args.relations,
+            tuple(args.methods.split(",")),
+            args.config,
+            out,
+            args.name,
+            args.max_steps,
+            args.seed,
+            progress=not args.quiet,
+            n_seeds=args.seeds,
+        )
+        print(table(summary))
+        return 0
+    if not args.summarise:
+        # one process per log: a child inherits its parent's resident memory as its peak, and
+        # a log's scans stay resident in the process that read them
+        for log in args.log:
+            cmd = [sys.executable, str(Path(__file__).resolve()), "--log", str(log)]
+            cmd += ["--methods", args.methods, "--seed", str(args.seed), "--seeds", str(args.seeds)]
+            for flag, value in (
+                ("--config", args.config), ("--max-steps", args.max_steps), ("--out", args.out),
+            ):  # fmt: skip
+                if value is not None:
+                    cmd += [flag, str(value)]
+            if args.quiet:
+                cmd.append("--quiet")
+            subprocess.run(cmd, check=True)
     summaries = []
     for log in args.log:
-        summaries.append(
-            bench(
-                log,
-                args.relations,
-                tuple(args.methods.split(",")),
-                args.config,
-                out,
-                None if len(args.log) > 1 else args.name,
-                args.max_steps,
-                args.seed,
-                progress=not args.quiet,
-                n_seeds=args.seeds,
-            )
-        )
-        print(table(summaries[-1]))
-    if len(args.log) > 1:
-        name = args.name or "laser"
-        (out / f"bench_{name}.json").write_text(json.dumps(summaries, indent=2) + "\n")
-        text = "\n".join([overview(summaries), *(table(sm) for sm in summaries)])
-        (out / f"bench_{name}.md").write_text(text)
-        print(overview(summaries))
+        path = out / f"bench_{log_name(log)}.json"
+        if not path.exists():
+            p.error(f"{path} is missing: run the benchmark on {log} first")
+        summaries.append(json.loads(path.read_text()))
+    name = args.name or "laser"
+    (out / f"bench_{name}.json").write_text(json.dumps(summaries, indent=2) + "\n")
+    text = "\n".join([overview(summaries), *(table(sm) for sm in summaries)])
+    (out / f"bench_{name}.md").write_text(text)
+    print(overview(summaries))
     return 0
 
 
