@@ -323,3 +323,31 @@ def test_lago_failing_on_a_connected_graph_falls_back_to_odometry(tmp_path):
     out = optimize_g2o_file(path)
     assert out["initial"] == "odometry"
     assert out["chi2"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_isam2_by_cholesky_goes_on_by_qr_where_it_meets_an_indeterminate_system():
+    """A straight unclosed chain with 0.02 rad of heading noise a step stops Cholesky's iSAM2
+    ("Indeterminate linear system") within 720 steps; the optimiser rebuilds itself by QR and
+    ends where QR alone ends, estimates and marginals alike."""
+    from tslam.backends.graph_optimizer import IncrementalOptimizer
+
+    def chain(factorization):
+        opt = IncrementalOptimizer(factorization=factorization)
+        opt.add_variable(0, np.zeros(3))
+        opt.add_prior(0, np.zeros(3))
+        for i in range(1, 1000):
+            opt.add_variable(i, [0.2 * i, 0.0, 0.0])
+            opt.add_factor(i - 1, i, [0.2, 0.0, 0.0], sigmas=[0.005, 0.005, 0.02])
+            if i % 40 == 0:
+                opt.update()
+        opt.update()
+        return opt
+
+    cholesky, qr = chain("cholesky"), chain("qr")
+    assert cholesky.factorization == "qr"
+    np.testing.assert_allclose(cholesky.estimates(), qr.estimates(), atol=1e-9)
+    np.testing.assert_allclose(
+        cholesky.marginal_covariance(999), qr.marginal_covariance(999), rtol=1e-6
+    )
+    # dead reckoning's variance along the chain: the heading noise swings the far end
+    assert qr.marginal_covariance(999)[2, 2] == pytest.approx(999 * 0.02**2, rel=1e-6)

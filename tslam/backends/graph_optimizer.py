@@ -715,21 +715,29 @@ class IncrementalOptimizer:
         relinearize_skip: int = 1,
         factorization: str = "cholesky",
     ):
-        """``factorization``: ``"cholesky"`` (gtsam's default) or ``"qr"``, slower but it
-        survives a long unclosed chain (the Freiburg clinic log: a 2000 m^2 position marginal
-        after 3,560 scans against a 1e-6 m gauge), where Cholesky's squared conditioning stops
-        with "Indeterminate linear system"."""
-        gtsam = _gtsam()
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(relinearize_threshold)
-        params.relinearizeSkip = relinearize_skip
+        """``factorization``: ``"cholesky"`` (gtsam's default, the faster) or ``"qr"``. A long
+        unclosed chain (a straight 720-step one with 0.02 rad of heading noise a step, or the
+        Freiburg clinic log's first 3,560 scans) squares Cholesky's conditioning past what its
+        pivots survive, and iSAM2 stops with "Indeterminate linear system": then the optimiser
+        rebuilds itself with QR from every factor so far and goes on (:attr:`factorization`
+        says which is in use)."""
         if factorization not in ("cholesky", "qr"):
             raise TslamError(f"unknown factorization {factorization!r}: use cholesky or qr")
-        params.setFactorization("QR" if factorization == "qr" else "CHOLESKY")
-        self._isam = gtsam.ISAM2(params)
+        self._relinearize = (relinearize_threshold, relinearize_skip)
+        self.factorization = factorization
+        self._isam = self._make_isam(factorization)
+        self._history = _gtsam().NonlinearFactorGraph()  # every factor sent, in order
         self._new = _Graph()
         self._estimate = None
         self._n_factors = 0
+
+    def _make_isam(self, factorization: str):
+        gtsam = _gtsam()
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(self._relinearize[0])
+        params.relinearizeSkip = self._relinearize[1]
+        params.setFactorization("QR" if factorization == "qr" else "CHOLESKY")
+        return gtsam.ISAM2(params)
 
     def add_variable(self, key: int, pose) -> None:
         self._new.add_variable(key, pose)
@@ -757,12 +765,34 @@ class IncrementalOptimizer:
     def update(self, extra_iterations: int = 0) -> None:
         """Send the buffered factors and values to iSAM2 (then ``extra_iterations`` more
         relinearisation steps with nothing new, useful after a loop closure)."""
-        self._isam.update(self._new.graph, self._new.values)
+        try:
+            self._isam.update(self._new.graph, self._new.values)
+        except RuntimeError as exc:
+            if self.factorization != "cholesky" or "Indeterminate" not in str(exc):
+                raise
+            self._rebuild_with_qr()
+        self._history.push_back(self._new.graph)
         self._n_factors += self._new.graph.size()
         for _ in range(extra_iterations):
             self._isam.update()
         self._new = _Graph()
         self._estimate = self._isam.calculateEstimate()
+
+    def _rebuild_with_qr(self) -> None:
+        """A fresh iSAM2 by QR over every factor so far and the new ones, from the last
+        estimate (factor indices stay as they were: the factors go in in the same order)."""
+        log.warning("iSAM2 by Cholesky met an indeterminate system; going on by QR")
+        gtsam = _gtsam()
+        values = gtsam.Values()
+        if self._estimate is not None:
+            values.insert(self._estimate)
+        values.insert(self._new.values)
+        graph = gtsam.NonlinearFactorGraph()
+        graph.push_back(self._history)
+        graph.push_back(self._new.graph)
+        self.factorization = "qr"
+        self._isam = self._make_isam("qr")
+        self._isam.update(graph, values)
 
     def estimate(self, key: int) -> np.ndarray:
         p = self._isam.calculateEstimatePose2(int(key))

@@ -204,8 +204,8 @@ class Settings(pydantic.BaseModel):
     )
     isam_factorization: Literal["cholesky", "qr"] = pydantic.Field(
         "cholesky",
-        description="iSAM2's factorisation: qr survives long unclosed chains (laser logs) "
-        "where cholesky stops with an indeterminate system",
+        description="iSAM2's factorisation; cholesky goes on by qr where it meets an "
+        "indeterminate system (a long unclosed chain)",
     )
     isam_extra_iterations: int = pydantic.Field(1, ge=0, description="after a loop")
     loop_information: Literal["full", "observed"] = pydantic.Field(

@@ -80,7 +80,6 @@ backends:
     match_covariance: hessian
     loop_min_gap: 300
     near_m: 1.0
-    isam_factorization: qr  # Cholesky stops on the Freiburg clinic's 3,560-scan unclosed chain
     overlap_reach_m: 5.0    # laser submaps overlap up to a few metres apart (Intel's loops: 4 m)
     max_candidates: 1
     search_xy_min_m: 0.1
