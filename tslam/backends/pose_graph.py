@@ -1,4 +1,4 @@
-"""The pose-graph back-end ``graph`` (SPEC section 6): keyframes, tactile submaps, loop closures.
+"""The pose-graph back-end ``graph`` (docs/definitions.md, section 6): keyframes, tactile submaps, loop closures.
 
 One ``Pose2`` variable per step (whisk or scan), key = step index; an odometry factor
 (``BetweenFactorPose2``) between consecutive steps with the step's ``odometry_sigma`` (the

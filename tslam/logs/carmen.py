@@ -31,7 +31,7 @@ first of the three trailing fields: the Freiburg reference relations of the Inte
 by it (every relation timestamp equals the ``ipc_timestamp`` of a FLASER line, to the last
 printed digit). ``logger_timestamp`` (seconds since the logger started) is kept as
 ``t_logger``. Timestamps are message arrival times and may go backwards; ``order="file"``
-(the default) keeps the file's order, which is the true order for the Intel log (SPEC 9), and
+(the default) keeps the file's order, which is the true order for the Intel log (docs/definitions.md, section 9), and
 ``order="time"`` sorts scans and odometry by ``t`` (a stable sort, so ties keep file order).
 Either way ``meta`` records the policy and how many timestamps went backwards in file order.
 

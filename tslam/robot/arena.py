@@ -1,6 +1,6 @@
 """Arenas as data: a wall and obstacles, as circles and polygons on the floor (world frame, metres).
 
-Obstacles are vertical prisms taller than the head (SPEC section 2), so everything is 2-D: a
+Obstacles are vertical prisms taller than the head (docs/definitions.md, section 2), so everything is 2-D: a
 whisker touches an obstacle exactly when its floor projection crosses the obstacle's footprint.
 The wall bounds the free space (its inside is free); each obstacle is solid inside.
 

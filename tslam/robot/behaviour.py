@@ -1,4 +1,4 @@
-"""Behaviours: what the head does after each whisk (SPEC section 3, the paper's section II-B).
+"""Behaviours: what the head does after each whisk (docs/definitions.md section 3, the paper's section II-B).
 
 A behaviour sees the whisk it just made (:class:`tslam.robot.physics.Whisk`, head frame) and the
 head's pose, and asks for a head motion ``(dx, dy, dtheta)`` in the head frame. The simulator

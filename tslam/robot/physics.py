@@ -1,4 +1,4 @@
-"""The physics of one whisk, and of moving the head between whisks, in 2-D (SPEC sections 2-3).
+"""The physics of one whisk, and of moving the head between whisks, in 2-D (docs/definitions.md, sections 2-3).
 
 A whisk (the paper's section II-A): the head is still at ``pose``; every whisker sweeps its angle
 ``a`` from ``-sweep`` (retracted) to ``+sweep`` (protracted) and stops at its first contact

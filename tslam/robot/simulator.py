@@ -1,6 +1,6 @@
 """The whisker-robot simulator: an arena, a whisker array and a behaviour to a whisker log.
 
-Each whisk ``n`` (SPEC sections 2-4):
+Each whisk ``n`` (docs/definitions.md, sections 2-4):
 
 1. the head is still at the true pose ``pose_gt[n]``; every whisker whisks once
    (:func:`tslam.robot.physics.whisk`: exact contacts, sensor noise);
