@@ -516,7 +516,7 @@ class PoseGraph:
         )
         observed = ref_free if s.match_region == "observed" else None
         ref = sm.Reference.build(
-            ref_pts, s.field_resolution_m, s.field_sigma_m, margin=search_xy + 3 * s.field_sigma_m,
+            ref_pts, s.field_resolution_m, s.field_sigma_m, margin=s.search_xy_max_m,
             observed=observed, observed_radius=s.observed_radius_m,
         )  # fmt: skip
         r = sm.match(
