@@ -77,7 +77,7 @@ setup() {
     if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
         echo "run.sh: installing tslam and its dependencies into $VENV" >&2
         "$VENV/bin/python" -m pip install -q --upgrade pip
-        "$VENV/bin/python" -m pip install -q -c constraints.txt -e ".[dev]"
+        "$VENV/bin/python" -m pip install -q -c constraints.txt -e ".[dev,view]"
         echo "$want" > "$stamp"
     fi
 }
