@@ -64,10 +64,12 @@ def add_list(sub) -> None:
 def _cmd_list(args) -> int:
     from tslam import catalog
 
-    if args.json:
-        print(json.dumps(catalog.listing(args.what), indent=2, default=str))
-    else:
-        print(catalog.format_listing(args.what))
+    return _print(args.json, catalog.listing, catalog.format_listing, args.what)
+
+
+def _print(as_json: bool, rows, table, what) -> int:
+    """Print ``rows(what)`` as JSON or ``table(what)`` as text."""
+    print(json.dumps(rows(what), indent=2, default=str) if as_json else table(what))
     return 0
 
 
@@ -86,11 +88,7 @@ def add_settings(sub) -> None:
 def _cmd_settings(args) -> int:
     from tslam import catalog
 
-    if args.json:
-        print(json.dumps(catalog.settings(args.method), indent=2, default=str))
-    else:
-        print(catalog.format_settings(args.method))
-    return 0
+    return _print(args.json, catalog.settings, catalog.format_settings, args.method)
 
 
 def prepare_logs(logs, progress: bool) -> None:

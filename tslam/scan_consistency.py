@@ -9,10 +9,9 @@ from the laser to ``stop`` short of the end) a *pass*. The figure is
     C = sum_c min(hits_c, passes_c) / sum_c hits_c,
 
 the share of beam ends that land where as many beams went through: under 1 % for one scan (a
-beam grazing a corner), about 3 % for a synthetic building's scans at their true poses (range
-noise, cells' edges), 15-40 % for the real logs' best maps (people, glass, doors that open) and
-60-75 % for their dead reckoning: lower is more consistent, and only comparisons on one log
-mean anything. It needs neither relations nor ground truth, so
+beam grazing a corner, ``tests/test_scan_consistency.py``), and on real logs well above 0 even
+for a good map (people, glass, doors that open). Lower is more consistent, and only comparisons
+on one log mean anything (``benchmarks/results/bench_laser.md`` has each log's figures). It needs neither relations nor ground truth, so
 it scores a log that has none, and it ranks poses as relation errors do where both exist
 (``benchmarks/bench_laser.py`` prints both).
 """
