@@ -9,10 +9,10 @@ from tslam import cli
 from tslam.report import leaderboard
 
 
-def record(run_id, log, method, omega, omega_last, status="ok", smoothed=None, ms=1.0, rss=100.0):
+def record(run_id, log, method, omega, error_max, status="ok", smoothed=None, ms=1.0, rss=100.0):
     metrics = {
         "omega": omega,
-        "omega_last": omega_last,
+        "error_max_m": error_max,
         "zeta_1800s": float("nan"),
         "relations_trans_abs_mean_m": 0.1 * omega,
     }
@@ -39,14 +39,14 @@ def store(tmp_path, records):
 
 
 RECORDS = [
-    # Dead reckoning: Omega 1 up to rounding, neither better nor lost.
-    record("d1", "sim:building:exploration:100@101", "dead-reckoning", 1 - 1e-15, 1 + 1e-15),
-    record("d2", "sim:l-room:attention:100@101", "dead-reckoning", 1 + 1e-15, 1 - 1e-15),
-    record("p1", "sim:building:exploration:100@101", "pf", 0.5, 0.4),
-    record("p2", "sim:building:exploration:100@102", "pf", 0.7, 1.2),
-    record("p3", "sim:building:exploration:100@103", "pf", 2.0, 3.0, ms=3.0, rss=250.0),
+    # Dead reckoning: Omega 1 up to rounding, never better; lost where it drifts over 0.3 m.
+    record("d1", "sim:building:exploration:100@101", "dead-reckoning", 1 - 1e-15, 0.2),
+    record("d2", "sim:l-room:attention:100@101", "dead-reckoning", 1 + 1e-15, 0.45),
+    record("p1", "sim:building:exploration:100@101", "pf", 0.5, 0.1),
+    record("p2", "sim:building:exploration:100@102", "pf", 0.7, 0.35),
+    record("p3", "sim:building:exploration:100@103", "pf", 2.0, 0.9, ms=3.0, rss=250.0),
     record("p4", "sim:building:exploration:100@104", "pf", 0.0, 0.0, status="failed"),
-    record("p5", "sim:l-room:attention:100@101", "pf", 0.9, 0.8),
+    record("p5", "sim:l-room:attention:100@101", "pf", 0.9, 0.25),
 ]
 
 
@@ -59,11 +59,13 @@ def test_known_runs_give_known_cells(tmp_path):
     row = cells(columns, rows, lambda r: r[:3] == ["building", "exploration", "pf"])
     assert row["n"] == "4" and row["failed"] == "1"
     assert row["Omega median [IQR]"] == "0.7 [0.6, 1.35]"  # of 0.5, 0.7, 2.0
-    assert row["better"] == "67 %" and row["lost"] == "67 %"  # 0.5, 0.7 < 1; 1.2, 3.0 > 1
+    assert row["better"] == "67 %" and row["lost"] == "67 %"  # 0.5, 0.7 < 1; 0.35, 0.9 > 0.3
     assert row["zeta median [IQR]"] == "-"  # NaN everywhere: no value, not nan
     assert row["ms/whisk"] == "1" and row["peak MiB"] == "250"
-    dead = cells(columns, rows, lambda r: r[2] == "dead-reckoning")
+    dead = cells(columns, rows, lambda r: r[:3] == ["building", "exploration", "dead-reckoning"])
     assert dead["better"] == "0 %" and dead["lost"] == "0 %"
+    dead = cells(columns, rows, lambda r: r[:3] == ["l-room", "attention", "dead-reckoning"])
+    assert dead["better"] == "0 %" and dead["lost"] == "100 %"
     columns, rows = leaderboard.leaderboard_tables(RECORDS, timing=False)["across_worlds"]
     assert "ms/whisk" not in columns
     pf = cells(columns, rows, lambda r: r[0] == "pf")
@@ -101,7 +103,7 @@ def test_the_command_writes_the_same_bytes_twice_in_every_format(tmp_path, capsy
             tmp_path / f"board2.{fmt}"
         ).read_bytes()
         outputs[fmt] = (tmp_path / f"board1.{fmt}").read_text()
-    assert "### Across worlds" in outputs["md"] and "omega_last > 1" in outputs["md"]
+    assert "### Across worlds" in outputs["md"] and "0.3 m from the truth" in outputs["md"]
     assert "\\toprule" in outputs["latex"]
     assert outputs["csv"].startswith("world,behaviour,method,estimate,n,failed")
     png = tmp_path / "omega.png"

@@ -353,7 +353,7 @@ def test_evaluate_short_run_and_partial_inputs():
     out = metrics.evaluate(t, gt, reference=(t, gt), odometry=(t, inp))
     assert math.isnan(out["zeta_1800s"])  # 38 s of run, T_zeta = 30 min
     only_ref = metrics.evaluate(t, inp, reference=(t, gt))
-    assert set(only_ref) == {"E_m", "n_matched"}
+    assert set(only_ref) == {"E_m", "n_matched", "error_max_m"}
     assert metrics.evaluate(t, inp) == {}
     assert metrics.evaluate(t, inp, odometry=(t, inp)) == {}
 

@@ -37,6 +37,7 @@ __all__ = [
     "error_series",
     "evaluate",
     "interval_steps",
+    "largest_raw_error",
     "match_times",
     "median_error",
     "omega_n",
@@ -44,6 +45,7 @@ __all__ = [
     "relation_errors",
     "relation_residuals",
     "statistics",
+    "tracking_failure",
     "zeta",
     "zeta_key",
 ]
@@ -54,6 +56,9 @@ logger = logging.getLogger(__name__)
 SYNC_MAX_DT = 0.01
 #: Kümmerle's tolerance (s) between a relation's timestamp and the estimated pose paired with it.
 RELATIONS_MAX_DT = 0.1
+#: The one definition of a tracking failure (docs/definitions.md, section 7): the estimate is
+#: more than this far (metres) from the truth, unaligned, at some whisk.
+LOST_ERROR_M = 0.3
 
 
 def _poses(p, name: str) -> np.ndarray:
@@ -181,6 +186,27 @@ def big_omega(e_x, e_in) -> float:
     is itself). NaN if both medians are 0, ``inf`` if only ``E^IN`` is.
     """
     return float(_ratio(np.median(e_x), np.median(e_in)))
+
+
+def largest_raw_error(est, gt) -> float:
+    """``max_n |Psi_X[n].xy - Psi_GT[n].xy|``: the largest position error without alignment
+    (an alignment fitted over the whole run would absorb part of a loss)."""
+    est = _poses(est, "est")
+    gt = _poses(gt, "gt")
+    _same_length(est=est, gt=gt)
+    if len(est) == 0:
+        raise TslamError("largest_raw_error: no poses")
+    return float(np.max(np.hypot(*(est[:, :2] - gt[:, :2]).T)))
+
+
+def tracking_failure(metrics: dict) -> bool | None:
+    """Whether a run lost track: its ``error_max_m`` (the largest unaligned position error)
+    exceeds :data:`LOST_ERROR_M`; None where the run has no such metric (no ground truth, or
+    stored before the metric existed)."""
+    value = metrics.get("error_max_m")
+    if not isinstance(value, int | float) or isinstance(value, bool) or math.isnan(value):
+        return None
+    return bool(value > LOST_ERROR_M)
 
 
 # ---------------------------------------------------------------- pose change error, eqs. (2)-(3)
@@ -423,7 +449,8 @@ def evaluate(
     estimate by nearest time within ``max_dt`` seconds (for tslam's runs the times are
     identical); ``relations`` a :class:`tslam.logs.relations.Relations`. Keys:
 
-    - with ``reference``: ``E_m`` (eq. 5), ``n_matched`` (estimated poses with a reference);
+    - with ``reference``: ``E_m`` (eq. 5), ``n_matched`` (estimated poses with a reference),
+      ``error_max_m`` (the largest unaligned position error: :func:`tracking_failure`);
     - with ``reference`` and ``odometry``: also ``E_in_m``, ``omega`` (Omega, eq. 7),
       ``omega_last`` (omega_n at the last matched pose, eq. 6) and ``zeta_<T>s`` (eq. 2 at
       ``T_zeta = zeta_interval_s``, e.g. ``zeta_1800s``; NaN if the run is shorter than
@@ -442,6 +469,7 @@ def evaluate(
         s = error_series(t_est, est, reference, odometry, max_dt)
         out["n_matched"] = int(len(s["index"]))
         out["E_m"] = median_error(s["e_m"])
+        out["error_max_m"] = largest_raw_error(s["est"], s["gt"])
         if odometry is not None:
             out["E_in_m"] = median_error(s["e_in_m"])
             out["omega"] = big_omega(out["E_m"], out["E_in_m"])

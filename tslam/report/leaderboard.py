@@ -10,7 +10,8 @@ seeds x realisations):
   95 % interval of the median (2000 resamples of the runs, a fixed generator: the same store
   gives the same table);
 - ``better``: the share of runs with ``Omega < 1`` (better than the odometry they were given);
-- ``lost``: the share of tracking failures, :data:`TRACKING_FAILURE`;
+- ``lost``: the share of tracking failures, :func:`tslam.metrics.tracking_failure` (the one
+  definition, docs/definitions.md section 7), among the runs where it is defined;
 - ``ms/whisk`` (the median over runs of each run's median wall-clock time per step) and ``peak
   MiB`` (the largest peak resident memory of a run), unless ``timing=False``: timings differ
   between two runs of the same suite, the other columns do not.
@@ -26,11 +27,13 @@ from pathlib import Path
 import numpy as np
 
 from tslam.errors import TslamError
+from tslam.metrics import LOST_ERROR_M, tracking_failure
 
-#: The one definition of a tracking failure: the paper's (section III-D), the error at the last
-#: whisk larger than the odometry's, ``omega_{N_W} > 1``.
-TRACKING_FAILURE = "omega_last > 1"
-#: Dead reckoning's Omega is 1 up to rounding (0.9999999999999992): not better, not lost.
+#: The one definition of a tracking failure, in words (:func:`tslam.metrics.tracking_failure`).
+TRACKING_FAILURE = (
+    f"the estimate more than {LOST_ERROR_M:g} m from the truth (unaligned) at some whisk"
+)
+#: Dead reckoning's Omega is 1 up to rounding (0.9999999999999992): not better.
 ROUNDING = 1e-9
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
@@ -99,10 +102,9 @@ def _share(flags) -> str:
 def summarise(group: list[dict], timing: bool) -> list[str]:
     """The cells of one leaderboard row (see the module docstring)."""
     ok = [r for r in group if r["status"] == "ok"]
-    metric = {k: [r["metrics"].get(k) for r in ok] for k in ("omega", "omega_last")}
-    omega = _finite(metric["omega"])
+    omega = _finite(r["metrics"].get("omega") for r in ok)
     low, high = bootstrap_median_interval(omega)
-    last = _finite(metric["omega_last"])
+    lost = [tracking_failure(r["metrics"]) for r in ok]
     cells = [
         str(len(group)),
         str(len(group) - len(ok)),
@@ -111,7 +113,7 @@ def summarise(group: list[dict], timing: bool) -> list[str]:
         _median_iqr(r["metrics"].get("zeta_1800s") for r in ok),
         _median_iqr(r["metrics"].get("relations_trans_abs_mean_m") for r in ok),
         _share(list(omega < 1 - ROUNDING)),
-        _share(list(last > 1 + ROUNDING)),
+        _share([x for x in lost if x is not None]),
     ]
     if timing:
         ms = _finite(r["ms_per_step"] for r in ok if r["estimate"] == "online")
@@ -175,7 +177,10 @@ def leaderboard_text(folder, fmt: str = "md", timing: bool = True) -> str:
         elif fmt == "latex":
             text = f"% {title}\n{text}"
         parts.append(text)
-    note = f"A tracking failure ('lost') is {TRACKING_FAILURE}; 'better' is Omega < 1."
+    note = (
+        f"A tracking failure ('lost') is {TRACKING_FAILURE} (docs/definitions.md); "
+        "'better' is Omega < 1."
+    )
     if fmt == "md":
         parts.append(note)
     elif fmt == "latex":
