@@ -1,11 +1,19 @@
 """The results page's own pieces: which runs are kept for figures, and the map measure."""
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from tslam.backends.base import GridMap
-from tslam.report import results_page
 from tslam.robot.arena import load_arena
+
+# the page generator is this repository's tooling (benchmarks/experiments/), not the package's
+_PAGE = Path(__file__).resolve().parents[1] / "benchmarks" / "experiments" / "results_page.py"
+_spec = importlib.util.spec_from_file_location("results_page", _PAGE)
+results_page = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(results_page)
 
 
 def _row(run_id, omega, noise_level=1.0, method="pf", n_particles=100):
@@ -75,3 +83,43 @@ def test_map_contrast_through_an_alignment():
     assert out["surface_mean_p"] == pytest.approx(0.8) and out["free_mean_p"] == pytest.approx(0.03)
     wrong = results_page.map_contrast(m, arena, 0.1)  # unaligned, the contrast blurs
     assert wrong["surface_mean_p"] < 0.5
+
+
+def _suite_record(i, log, method, omega, error_max):
+    metrics = {"omega": omega, "error_max_m": error_max, "relations_trans_abs_mean_m": 0.1}
+    return {
+        "index": i,
+        "run_id": f"r{i}",
+        "folder": None,
+        "log": log,
+        "method": method,
+        "status": "ok",
+        "result": {"metrics": metrics, "timing": {"total_s": 1.0}, "peak_rss_mb": 10.0},
+    }
+
+
+def test_the_suite_section_is_the_leaderboard_with_the_one_failure_definition(tmp_path):
+    import gzip
+    import json
+
+    data = tmp_path / "data"
+    (data / "suite").mkdir(parents=True)
+    spec = {"methods": ["dead-reckoning", "pf"], "grid": {"noise_level": [1.0]}}
+    (data / "suite" / "spec.json").write_text(json.dumps(spec))
+    logs = ["sim:l-room:attention:100@101", "sim:l-room:attention:100@102"]
+    records = [
+        _suite_record(0, logs[0], "pf", 0.5, 0.1),
+        _suite_record(1, logs[1], "pf", 0.8, 0.6),  # lost: 0.6 m > 0.3 m
+        _suite_record(2, logs[0], "dead-reckoning", 1.0, 0.2),
+        _suite_record(3, logs[1], "dead-reckoning", 1.0, 0.25),
+    ]
+    with gzip.open(data / "suite" / "results.jsonl.gz", "wt") as fh:
+        fh.writelines(json.dumps(r) + "\n" for r in records)
+    text = results_page.section_suite(data, tmp_path / "img")
+    assert "2 simulated logs" in text and "0.3 m from the truth" in text
+    pf_row = next(
+        line for line in text.splitlines() if line.startswith("| l-room | attention | pf")
+    )
+    assert "| 100 % | 50 % |" in pf_row  # better: Omega 0.5 and 0.8 < 1; lost: 0.6 m of the two
+    assert (tmp_path / "img" / "suite-omega.png").read_bytes()[:4] == b"\x89PNG"
+    assert results_page._lost([r | {"metrics": r["result"]["metrics"]} for r in records]) == "1 / 4"

@@ -8,7 +8,9 @@
 ``run`` runs ``benchmarks/experiments/NAME.yaml`` with ``tslam bench`` into ``out/exp/NAME``
 (resumable: run it again after an interruption), then stores it (``store``); ``page``
 regenerates the page and its figures from the stored results alone
-(:mod:`tslam.report.results_page`).
+(``benchmarks/experiments/results_page.py``, this repository's tooling, not the package's).
+``suite`` is the tactile suite (``benchmarks/sweeps/tactile_suite.yaml``): its section of the
+page is the leaderboard over all its logs.
 """
 
 from __future__ import annotations
@@ -20,13 +22,14 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
-ORDER = ("localisation", "mapping", "params", "slam", "graph", "behaviour")
+sys.path.insert(0, str(HERE))  # results_page.py sits beside this script, outside the package
+ORDER = ("localisation", "mapping", "params", "slam", "graph", "behaviour", "suite")
 
 
 def run(name: str, realisations: int | None, workers: int | None) -> None:
-    from tslam.report import results_page
+    import results_page
 
-    spec = HERE / f"{name}.yaml"
+    spec = results_page.spec_path(name)
     if not spec.exists():
         sys.exit(f"publish: no sweep file {spec}")
     out = REPO / "out" / "exp" / name
@@ -57,7 +60,7 @@ def main(argv=None) -> int:
     sub.add_parser("page")
     args = p.parse_args(argv)
 
-    from tslam.report import results_page
+    import results_page
 
     if args.cmd == "run":
         run(args.name, args.realisations, args.workers)

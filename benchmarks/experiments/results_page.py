@@ -1,6 +1,12 @@
-"""The results page (``docs/results.md``): the paper's experiments, from stored sweep results.
+"""The results page (``docs/results.md``): the paper's experiments and the tactile suite's
+leaderboard, from stored sweep results.
 
-Each experiment is a sweep file in ``benchmarks/experiments/`` (``NAME.yaml``). Publishing has
+This repository's tooling, not part of the installed package: it writes this repository's
+``docs/``. Each experiment is a sweep file in ``benchmarks/experiments/`` (``NAME.yaml``); the
+tactile suite is ``benchmarks/sweeps/tactile_suite*.yaml``, stored as ``suite`` and shown by
+:mod:`tslam.report.leaderboard` (one row per world, behaviour and method over all its logs and
+seeds). A tracking failure is :func:`tslam.metrics.tracking_failure` everywhere (the one
+definition, docs/definitions.md section 7). Publishing has
 two steps, both commands of ``benchmarks/experiments/publish.py``:
 
 1. ``store SWEEP_DIR NAME``: copy a finished sweep into ``docs/results/data/NAME/``, small and
@@ -40,8 +46,8 @@ DATA = REPO / "docs" / "results" / "data"
 IMG = REPO / "docs" / "results" / "img"
 PAGE = REPO / "docs" / "results.md"
 RUN_FILES = ("result.json", "trajectories.npz", "map.npz")
-#: Stored sweeps whose page section has no figure: their run folders are not kept.
-NO_FIGURES = ("params",)
+#: Stored sweeps whose page section has no figure from run folders: those are not kept.
+NO_FIGURES = ("params", "suite")
 
 
 # ---------------------------------------------------------------- storing a sweep
@@ -232,6 +238,20 @@ def _range(vs: list[float]) -> str:
     return f"{fmt(min(vs))} to {fmt(max(vs))}" if vs else "- (undefined)"
 
 
+def _lost(rows, **where) -> str:
+    """``k / n``: runs lost by the one definition among the ``n`` where it is defined."""
+    from tslam.metrics import tracking_failure
+    from tslam.report.tables import row_value
+
+    flags = [
+        tracking_failure(r["metrics"])
+        for r in rows
+        if all(row_value(r, k) == v for k, v in where.items())
+    ]
+    flags = [f for f in flags if f is not None]
+    return f"{sum(flags)} / {len(flags)}" if flags else "-"
+
+
 def md_table(columns: list[str], rows: list[list[str]]) -> str:
     from tslam.report.tables import format_table
 
@@ -348,9 +368,18 @@ def _logs(rows) -> list[str]:
     return sorted({r["log"] for r in rows}, key=lambda s: (s != "shrewbot-arena", s))
 
 
+#: Sweep files outside benchmarks/experiments/.
+SPECS = {"suite": "benchmarks/sweeps/tactile_suite.yaml"}
+
+
+def spec_path(name: str) -> Path:
+    return REPO / SPECS.get(name, f"benchmarks/experiments/{name}.yaml")
+
+
 def _command(name: str) -> str:
+    spec = spec_path(name).relative_to(REPO).as_posix()
     return (
-        f"`tslam bench benchmarks/experiments/{name}.yaml --out out/exp/{name}` then "
+        f"`tslam bench {spec} --out out/exp/{name}` then "
         f"`python benchmarks/experiments/publish.py store out/exp/{name} {name}`"
     )
 
@@ -384,7 +413,9 @@ def section_localisation(data_root: Path, img: Path) -> str:
         "rasterised, feathered +-50 mm); the input's noise is mixed by lambda (eq. 1). A "
         "realisation is a seed of the filter on the same simulated log (the input of eq. 1 is "
         "deterministic). "
-        "Tracking counts as held when the filter's median error `E_m` is under 100 mm.",
+        "A run is lost (a tracking failure) when its estimate is more than 0.3 m from the "
+        "truth at some whisk (docs/definitions.md; `-` where the stored runs predate the "
+        "metric: re-run the sweep to fill it).",
         "",
     ]
     for log in _logs(rows):
@@ -399,12 +430,12 @@ def section_localisation(data_root: Path, img: Path) -> str:
                     f"{v:g}",
                     fmt(1e3 * statistics.mean(e_in)),
                     fmt(1e3 * statistics.mean(e)),
-                    f"{sum(x < 0.1 for x in e)} / {len(e)}",
+                    _lost(mine, noise_level=v),
                     spread(values(mine, "omega", noise_level=v)),
                     spread(values(mine, "zeta_1800s", noise_level=v)),
                 ]
             )
-        cols = ["lambda", "E_in [mm]", "E_pf [mm]", "track held", "Omega", "zeta (30 min)"]
+        cols = ["lambda", "E_in [mm]", "E_pf [mm]", "lost", "Omega", "zeta (30 min)"]
         path = figure_localisation(mine, log, img / f"localisation-{log}.png")
         figs = _sweep_figures("localisation", log, data_root, img)
         parts += [f"### {log}", "", md_table(cols, table), ""]
@@ -422,13 +453,11 @@ def section_localisation(data_root: Path, img: Path) -> str:
         e_hi = statistics.mean(values(mine, "E_m", noise_level=hi))
         i_lo = statistics.mean(values(mine, "E_in_m", noise_level=lo))
         i_hi = statistics.mean(values(mine, "E_in_m", noise_level=hi))
-        held = sum(x < 0.1 for x in values(mine, "E_m"))
         parts.append(
             f"**Against the paper.** The paper's filter error rose from 15 mm to 37 mm while its "
             f"input's rose from 170 mm to 1260 mm (lambda 0.1 to 1), tracking held in 100 of "
             f"100 trials. Here on {log}: {1e3 * e_lo:.0f} mm to {1e3 * e_hi:.0f} mm against "
-            f"{1e3 * i_lo:.0f} mm to {1e3 * i_hi:.0f} mm, tracking held in {held} of "
-            f"{len(values(mine, 'E_m'))}."
+            f"{1e3 * i_lo:.0f} mm to {1e3 * i_hi:.0f} mm, lost in {_lost(mine)} runs."
         )
         parts.append("")
     parts += [_provenance("localisation", data_root), ""]
@@ -719,13 +748,70 @@ def section_behaviour(data_root: Path, img: Path) -> str:
     return "\n".join(parts)
 
 
+def _page_path(path: Path) -> str:
+    """``path`` as the page links it: relative to the page where it lies beside it."""
+    try:
+        return path.resolve().relative_to(PAGE.parent).as_posix()
+    except ValueError:
+        return path.as_posix()
+
+
+def section_suite(data_root: Path, img: Path) -> str:
+    """The tactile rows over many logs: the stored suite's leaderboard and its figure."""
+    from tslam.report import leaderboard
+    from tslam.report.tables import format_table
+
+    records = stored("suite", data_root)
+    if not records:
+        return ""
+    spec = json.loads((data_root / "suite" / "spec.json").read_text())
+    logs = sorted({r["log"] for r in records})
+    worlds = sorted({leaderboard.world_of(log) for log in logs})
+    methods = sorted({r["method"] for r in records})
+    tables = leaderboard.leaderboard_tables(records, timing=True)
+    figure = img / "suite-omega.png"
+    img.mkdir(parents=True, exist_ok=True)
+    with unpacked("suite", data_root=data_root) as folder:
+        leaderboard.leaderboard_figure(folder, figure)
+    parts = [
+        "## The tactile benchmark: every world, behaviour and log (the leaderboard)",
+        "",
+        f"{len(logs)} simulated logs ({len(worlds)} worlds x behaviours, "
+        f"{len({log.partition('@')[2] for log in logs})} evaluation seeds each), "
+        f"{', '.join(methods)} on every log at lambda = "
+        f"{', '.join(f'{v:g}' for v in spec.get('grid', {}).get('noise_level', [1.0]))}. "
+        "Over the runs of a row: Omega, zeta and the relation error as median [inter-quartile "
+        "range], a bootstrap 95 % interval of the median Omega, the share of runs better than "
+        f"their odometry (Omega < 1) and the share lost ({leaderboard.TRACKING_FAILURE}; "
+        "docs/definitions.md), the median ms per whisk and the largest peak memory. "
+        "`tslam leaderboard out/exp/suite` prints the same tables from the sweep folder.",
+        "",
+        "### Across worlds",
+        "",
+        format_table(*tables["across_worlds"], "md", leaderboard.NUMERIC),
+        "",
+        f"![Omega per world]({_page_path(figure)})",
+        "",
+        "### Per world",
+        "",
+        format_table(*tables["per_world"], "md", leaderboard.NUMERIC),
+        "",
+        _provenance("suite", data_root),
+        "",
+    ]
+    return "\n".join(parts)
+
+
 HEADER = """# Results: the paper's experiments, reproduced and extended
 
 Pearson et al. (ICRA 2013) evaluated their tactile SLAM filter on 2857 whisks (62 minutes) of
 Shrewbot in a circular arena; that data is not public. Every number here comes from tslam's
-simulator instead (`shrewbot-arena`, seed 2013, and a second arena, `square-arena`), so the
-comparison with the paper is of behaviour and trends, not of the same log. Metrics as in
-`README.md` (zeta is a ratio of sums; Omega = E / E_in after a reflection-free alignment).
+simulator instead: first the tactile suite's leaderboard over many worlds and logs, then the
+paper's experiments on single logs (`shrewbot-arena`, seed 2013, and a second arena,
+`square-arena`), so the comparison with the paper is of behaviour and trends, not of the same
+log. Metrics as in docs/definitions.md (zeta is a ratio of sums; Omega = E / E_in after a
+reflection-free alignment; a run is lost when its estimate is more than 0.3 m from the truth,
+unaligned, at some whisk).
 
 Everything on this page is regenerated from the results stored in `docs/results/data/` by one
 command:
@@ -746,6 +832,7 @@ def build_page(data_root: Path = DATA, page: Path = PAGE, img: Path = IMG) -> Pa
     matplotlib.use("Agg")
     img.mkdir(parents=True, exist_ok=True)
     sections = [
+        section_suite(data_root, img),
         section_localisation(data_root, img),
         section_mapping(data_root, img),
         section_params(data_root, img),
