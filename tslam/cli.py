@@ -433,6 +433,11 @@ def _cmd_bench(args) -> int:
             stale=args.stale,
         )
     print(summary)
+    if spec.summary and not summary.n_failed:
+        with doing(f"summarising {spec.out} with {spec.summary}"):
+            print(f"summary: {sweep.write_summary(spec.summary, spec.out)}")
+    elif spec.summary:
+        print("summary: not made (some runs failed; --retry-failed runs them again)")
     return 1 if summary.n_failed else 0
 
 

@@ -79,7 +79,12 @@ class SweepSpec(pydantic.BaseModel):
     ``grid`` maps a key to its values (in the order given); ``settings`` maps a method to fixed
     settings for it; ``relations`` maps a log (as written in ``logs``) to a reference relations
     file; ``max_steps`` keeps only the first steps of each log; ``out`` is the sweep's folder
-    (not part of its identity).
+    (not part of its identity). ``seeds`` names realisation ``r``'s run seed outright
+    (``seeds[r]``, instead of one derived from ``seed``), so a sweep can repeat runs made with
+    given seeds; ``realisations`` then defaults to ``len(seeds)`` and may take fewer.
+    ``summary`` (``module:function`` or ``file.py:function``, not part of the identity) names a
+    function that ``tslam bench`` calls with the sweep folder once every run is in; it returns
+    a JSON-able dict, written to ``summary.json`` (:func:`write_summary`).
     """
 
     model_config = pydantic.ConfigDict(extra="forbid")
@@ -93,12 +98,35 @@ class SweepSpec(pydantic.BaseModel):
     max_steps: int | None = pydantic.Field(None, ge=1)
     relations: dict[str, str] = pydantic.Field(default_factory=dict)
     preset: str | None = None
+    seeds: list[int] | None = None
+    summary: str | None = None
     out: str | None = None
 
+    @pydantic.model_validator(mode="before")
+    @classmethod
+    def _realisations_from_seeds(cls, data):
+        if isinstance(data, dict) and isinstance(data.get("seeds"), list):
+            if data.get("realisations") is None:
+                data = {**data, "realisations": len(data["seeds"])}
+        return data
+
+    @pydantic.model_validator(mode="after")
+    def _check_seeds(self):
+        if self.seeds is not None:
+            if not self.seeds or min(self.seeds) < 0 or len(set(self.seeds)) < len(self.seeds):
+                raise ValueError("seeds must be distinct integers >= 0, at least one")
+            if self.realisations > len(self.seeds):
+                raise ValueError(
+                    f"realisations {self.realisations} is more than the {len(self.seeds)} seeds"
+                )
+        return self
+
     def identity(self) -> dict:
-        """The JSON form that defines the sweep (``out`` excluded, and ``preset`` when unset, so
-        that the specs stored before presets existed still match), as stored in ``spec.json``."""
-        exclude = {"out"} | ({"preset"} if self.preset is None else set())
+        """The JSON form that defines the sweep (``out`` and ``summary`` excluded, and
+        ``preset`` and ``seeds`` when unset, so that the specs stored before they existed still
+        match), as stored in ``spec.json``."""
+        exclude = {"out", "summary"}
+        exclude |= {name for name in ("preset", "seeds") if getattr(self, name) is None}
         return json.loads(json.dumps(self.model_dump(exclude=exclude), sort_keys=True))
 
 
@@ -300,6 +328,10 @@ def load_spec_file(path: str | Path) -> SweepSpec:
         data["grid"] = {k: (v if isinstance(v, list) else [v]) for k, v in data["grid"].items()}
     if data.get("out") is not None and not Path(str(data["out"])).is_absolute():
         data["out"] = str(base / str(data["out"]))
+    if isinstance(data.get("summary"), str):
+        module, sep, function = data["summary"].rpartition(":")
+        if sep and module.endswith(".py") and not Path(module).is_absolute():
+            data["summary"] = f"{base / module}:{function}"
     return _build_spec(data, str(path))
 
 
@@ -470,7 +502,7 @@ def expand(spec: SweepSpec, check_logs: bool = True, unavailable: str = "error")
     tasks: list[RunTask] = []
     random = [m for m in spec.methods if not getattr(classes[m], "deterministic", False)]
     for r in range(spec.realisations if random else 1):
-        seed = _run_seed(spec.seed, r)
+        seed = spec.seeds[r] if spec.seeds is not None else _run_seed(spec.seed, r)
         for log_name in spec.logs:
             for method in spec.methods:
                 if r > 0 and getattr(classes[method], "deterministic", False):
@@ -582,6 +614,51 @@ def load_spec(folder: str | Path) -> dict:
         raise UsageError(f"{folder} is not a sweep folder (no {SPEC_FILE})") from None
     except ValueError as exc:
         raise FormatError(path, f"not valid JSON ({exc})") from None
+
+
+SUMMARY_FILE = "summary.json"
+
+
+def load_summary_function(ref: str) -> Callable[[Path], dict]:
+    """The function named by a sweep's ``summary``: ``package.module:function`` (imported) or
+    ``path/to/file.py:function`` (loaded from that file, which need not be importable)."""
+    import importlib
+    import importlib.util
+
+    module_name, sep, function = ref.rpartition(":")
+    if not (sep and module_name and function.isidentifier()):
+        raise UsageError(f"summary {ref!r} is not module:function or file.py:function")
+    if module_name.endswith(".py"):
+        path = Path(module_name)
+        if not path.is_file():
+            raise UsageError(f"summary {ref!r}: no file {path}")
+        name = "tslam_summary_" + hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:12]
+        loader_spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(loader_spec)
+        loader_spec.loader.exec_module(module)
+    else:
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:
+            raise UsageError(f"summary {ref!r}: cannot import {module_name} ({exc})") from None
+    fn = getattr(module, function, None)
+    if not callable(fn):
+        raise UsageError(f"summary {ref!r}: {module_name} has no function {function!r}")
+    return fn
+
+
+def write_summary(ref: str, folder: str | Path) -> Path:
+    """Call the summary function ``ref`` on the sweep ``folder`` (it reads the store and the run
+    folders) and write what it returns, with its name, to ``folder/summary.json``."""
+    from tslam.report import write_json
+
+    folder = Path(folder)
+    summary = load_summary_function(ref)(folder)
+    if not isinstance(summary, dict):
+        raise TslamError(f"summary {ref!r} returned {type(summary).__name__}, not a dict")
+    path = folder / SUMMARY_FILE
+    write_json(path, {"summary_function": ref.rpartition(":")[2], **summary})
+    return path
 
 
 def _prepare_folder(out: Path, spec: SweepSpec) -> None:
