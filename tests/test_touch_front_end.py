@@ -94,18 +94,20 @@ def test_polygon_with_exact_contacts_maps_the_outline_within_a_centimetre():
     assert any(lp["k"] - lp["j"] >= 140 for lp in d["loops"] if lp["status"] == "added")
 
 
-def turn_variance_ratios():
-    """At the centre of a circular wall, turning on the spot: the graph's marginal variance of
-    the heading (the turn about the wall's centre) over dead reckoning's, and the same of the
-    position, every 50 whisks from whisk 100; and the loops added."""
+def turn_variance_ratios(sigma):
+    """At the centre of a circular wall, turning on the spot with odometry sigmas ``sigma``:
+    the graph's marginal variance of the heading (the turn about the wall's centre) over dead
+    reckoning's, and the same of the position, every 50 whisks from whisk 100; and the loops
+    added."""
     rng = np.random.default_rng(2)
     n = 201
     truth = np.c_[np.zeros(n), np.zeros(n), geometry.wrap_angle(0.04 * np.arange(n))]
     t = np.linspace(0, 2 * np.pi, 600, endpoint=False)
-    _, steps = exact_log(truth, 0.15 * np.c_[np.cos(t), np.sin(t)], rng, SIGMA, 0.0, cone=1.0)
-    ctx = RunContext("whisker", truth[0], n, 1.0, SIGMA)
-    be, _ = make_backend("graph", {"front_end": "map"}, ctx, np.random.default_rng(0))
-    dead, _ = make_backend("graph", {"max_candidates": 0}, ctx, np.random.default_rng(0))
+    _, steps = exact_log(truth, 0.15 * np.c_[np.cos(t), np.sin(t)], rng, sigma, 0.0, cone=1.0)
+    ctx = RunContext("whisker", truth[0], n, 1.0, sigma)
+    floor = {"min_odometry_sigma": (1e-7, 1e-7, 1e-7)}
+    be, _ = make_backend("graph", {"front_end": "map", **floor}, ctx, np.random.default_rng(0))
+    dead, _ = make_backend("graph", {"max_candidates": 0, **floor}, ctx, np.random.default_rng(0))
     turn, position = [], []
     for s in steps:
         be.step(s)
@@ -113,20 +115,28 @@ def turn_variance_ratios():
         if s.index % 50 == 0 and s.index >= 100:
             cov = be.opt.marginal_covariance(s.index)
             cov_dr = dead.opt.marginal_covariance(s.index)
-            assert cov_dr[2, 2] == pytest.approx(s.index * SIGMA[2] ** 2, rel=1e-3)
+            assert cov_dr[2, 2] == pytest.approx(s.index * sigma[2] ** 2, rel=1e-3)
             turn.append(cov[2, 2] / cov_dr[2, 2])
             position.append(np.trace(cov[:2, :2]) / np.trace(cov_dr[:2, :2]))
     return np.array(turn), np.array(position), be.diagnostics()["loops_added"]
 
 
-def test_circular_arena_leaves_the_turn_about_its_centre_unobserved():
+def test_circular_arena_leaves_the_turn_about_its_centre_exactly_unobserved():
     """The wall pins the position and nothing pins the turn: its marginal variance stays dead
-    reckoning's (which grows by sigma_theta^2 per whisk), while the position's is bounded."""
-    turn, position, loops = turn_variance_ratios()
+    reckoning's (which grows by sigma_theta^2 per whisk, checked), while the position's falls.
+    With the position known almost exactly (0.01 mm per whisk) the estimated robot sits on the
+    estimated centre and the turn gets no information at all: within 1e-4 of dead reckoning's
+    variance (normals taken at the map points instead of at the contacts leak 2-11 %)."""
+    turn, position, loops = turn_variance_ratios(np.array([1e-5, 1e-5, 0.004]))
     assert loops > 20
-    # the turn: as unobserved as without any loop, at every check (the blind direction of
-    # each factor is estimated from the map's normals, so a few per cent leak in)
-    np.testing.assert_allclose(turn, 1.0, atol=0.05)
+    np.testing.assert_allclose(turn, 1.0, atol=1e-4)
+    assert np.all(turn <= 1.0 + 1e-9)
+    # with 2 mm of position noise per whisk the estimate puts the robot a few millimetres off
+    # the centre it estimates, where a turn does move the contacts: the linearisation's
+    # information, lambda delta^2 per factor (delta the offset), is below 1 % of the odometry's
+    turn, position, loops = turn_variance_ratios(SIGMA)
+    assert loops > 20
+    np.testing.assert_allclose(turn, 1.0, atol=0.01)
     # the position: observed, far below dead reckoning's once the wall is mapped around
     assert position[-1] < 0.1 and np.all(np.diff(position) < 0)
 
@@ -147,6 +157,32 @@ def test_observed_information_drops_exactly_the_blind_direction():
     np.testing.assert_allclose(touch_map.project([0.05, 0.01, 0.02], basis, 0.1), [0, 0.01, 0.02])
     # with a threshold above everything, nothing is kept
     assert len(touch_map.observed_information(h, 0.1, threshold=1e12)[2]) == 0
+
+
+def test_circle_or_line_fit_gives_normals_blind_to_the_surface_symmetry():
+    rng = np.random.default_rng(3)
+    # an exact arc (0.6 rad of a 0.4 m circle about (0.3, -0.2)): fitted exactly, every normal
+    # at a point near it points at the centre, so the Jacobian of the distances has nothing
+    # along the turn about the centre (in the frame of the pose the contacts are given in)
+    centre, radius = np.array([0.3, -0.2]), 0.4
+    a = rng.uniform(1.0, 1.6, 30)
+    arc = centre + radius * np.c_[np.cos(a), np.sin(a)]
+    surface = touch_map.fit_circle_or_line(arc)
+    near = arc + rng.normal(0, 0.005, arc.shape)
+    normals, dist = touch_map.surface_normal_and_distance(surface, near)
+    radial = (near - centre) / np.linalg.norm(near - centre, axis=1)[:, None]
+    np.testing.assert_allclose(np.abs(np.sum(normals * radial, axis=1)), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.abs(dist), np.abs(np.linalg.norm(near - centre, axis=1) - radius),
+                               rtol=0.05)  # fmt: skip
+    jac = touch_map.point_to_line_jacobian(near, normals)
+    turn = np.array([centre[1], -centre[0], 1.0])  # about the centre: t = -perp(c), w = 1
+    np.testing.assert_allclose(jac @ turn, 0.0, atol=1e-12)
+    # an exact straight wall: the slide along it is blind
+    wall = np.c_[np.linspace(-0.2, 0.2, 15), 0.1 + 0.5 * np.linspace(-0.2, 0.2, 15)]
+    normals, dist = touch_map.surface_normal_and_distance(touch_map.fit_circle_or_line(wall), wall)
+    jac = touch_map.point_to_line_jacobian(wall, normals)
+    np.testing.assert_allclose(jac @ [1.0, 0.5, 0.0], 0.0, atol=1e-9)
+    np.testing.assert_allclose(dist, 0.0, atol=1e-12)
 
 
 def test_a_factor_with_a_singular_information_leaves_its_blind_direction_to_the_rest():

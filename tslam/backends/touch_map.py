@@ -8,16 +8,21 @@ The whisks less than ``far_gap`` steps older (the recent passes: tracking) and t
 (returns) are two maps, matched apart: with both in one, a return's correction would be pulled
 back onto the recent, drifted copy of the same surface.
 
-The match (:func:`tslam.scan_matching.match`: correlative search in a window of the estimate's
-uncertainty, then ICP) is refined by point-to-line Gauss-Newton steps, and its information is
-the point-to-line Hessian ``H = sum J_i^T J_i / sigma_p^2`` in the keyframe's own tangent
-(``J_i = [n_b^T, n_b^T perp(p_i)]``: ``n_b`` the map's normal in the keyframe's frame, ``p_i``
-the contact), the points counting as ``independent_points`` at most. It is **degeneracy aware**:
-``H`` is eigen-decomposed in metres (heading scaled by ``heading_length_m``) and every
-eigen-direction with less information than ``min_direction_points`` points measured straight
-along it (``min_direction_points / sigma_p^2``) gets exactly none. A circular wall leaves the
-turn about its centre out; a straight one the slide along it. The match's correction of the
-estimate is projected onto the kept directions (nothing moves along a blind one).
+The match (:func:`tslam.matching.match`: correlative search in a window of the estimate's
+uncertainty, then ICP) is refined by point-to-surface Gauss-Newton steps, and its information
+is the point-to-surface Hessian ``H = sum J_i^T J_i / sigma_p^2`` in the keyframe's own tangent
+(``J_i = [n_b^T, n_b^T perp(p_i)]``: ``n_b`` the surface normal in the keyframe's frame, ``p_i``
+the contact), the points counting as ``independent_points`` at most. Where one circle or
+straight line fits the paired map points within ``point_sigma_m`` (a stretch of wall), the
+normals are that surface's, taken at the contacts: on a circle each points exactly at the
+centre, so no row of ``J`` has any component along the turn about it (on a line, along the
+slide), whatever the sampling of the map; elsewhere (corners, boxes) each map point's own
+normal. It is **degeneracy aware**: ``H`` is eigen-decomposed in metres (heading scaled by
+``heading_length_m``) and every eigen-direction with less information than
+``min_direction_points`` points measured straight along it (``min_direction_points /
+sigma_p^2``) gets exactly none. A circular wall leaves the turn about its centre out; a
+straight one the slide along it. The match's correction of the estimate is projected onto the
+kept directions (nothing moves along a blind one).
 
 Correspondences are grouped by the map whisk they fall on (bins of ``anchor_steps`` steps),
 and each group with ``min_anchor_points`` becomes one between factor from the keyframe at the
@@ -39,7 +44,7 @@ import pydantic
 from scipy import spatial, stats
 
 from tslam import geometry
-from tslam import scan_matching as sm
+from tslam import matching as sm
 
 
 class MapSettings(pydantic.BaseModel):
@@ -150,6 +155,32 @@ def map_normals(points, tree, radius: float, neighbours: int) -> np.ndarray:
     return np.where(line[:, None], vecs[:, :, 0], 0.0)
 
 
+def fit_circle_or_line(points):
+    """The circle or straight line ``A |u|^2 + D u_x + E u_y + F = 0`` through ``points``
+    (n, 2) by the algebraic fit with a unit coefficient vector, ``u = (x - origin) / scale``
+    (a circle and a line are one family, so exact points of either are fitted exactly).
+    Returns ``(origin (2,), scale, coef (4,))``."""
+    origin = points.mean(axis=0)
+    scale = float(np.sqrt(max(np.mean(np.sum((points - origin) ** 2, axis=1)), 1e-18)))
+    u = (points - origin) / scale
+    z = np.column_stack([np.sum(u * u, axis=1), u, np.ones(len(u))])
+    coef = np.linalg.eigh(z.T @ z)[1][:, 0]
+    return origin, scale, coef
+
+
+def surface_normal_and_distance(surface, points):
+    """Unit normals ``(n, 2)`` (the gradient, at each point) and first-order signed distances
+    ``(n,)`` of ``points`` to the :func:`fit_circle_or_line` ``surface``. On a circle every
+    normal points exactly at its centre: a point-to-surface Jacobian then has no component
+    along the turn about it (on a line, none along the slide)."""
+    origin, scale, coef = surface
+    u = (points - origin) / scale
+    grad = 2 * coef[0] * u + coef[1:3]
+    norm = np.maximum(np.linalg.norm(grad, axis=1), 1e-12)
+    value = coef[0] * np.sum(u * u, axis=1) + u @ coef[1:3] + coef[3]
+    return grad / norm[:, None], value / norm * scale
+
+
 class MapFrontEnd:
     """Scan-to-map loop closures for a :class:`tslam.backends.pose_graph.PoseGraph` (module
     doc). It reads the graph's stored whisks and estimates and adds loop factors to it."""
@@ -255,17 +286,21 @@ class MapFrontEnd:
             ref,
             kf.contacts,
             here,
-            search_xy=search_xy,
-            search_theta=search_th,
             free_points=kf.free,
-            free_weight=gs.free_weight,
-            levels=gs.search_levels,
-            distinct_xy=gs.distinct_xy_m,
-            distinct_theta=gs.distinct_theta,
-            icp_method=gs.icp_method if s.search_icp else "none",
-            icp_max_distance=gs.icp_max_distance_m,
+            search=sm.SearchOptions(
+                search_xy=search_xy,
+                search_theta=search_th,
+                free_weight=gs.free_weight,
+                levels=gs.search_levels,
+                distinct_xy=gs.distinct_xy_m,
+                distinct_theta=gs.distinct_theta,
+            ),
+            icp_options=sm.IcpOptions(
+                method=gs.icp_method if s.search_icp else "none",
+                max_distance=gs.icp_max_distance_m,
+            ),
+            information=sm.InformationOptions(method="hessian"),
             overlap_distance=gs.overlap_distance_m,
-            covariance="hessian",
             min_search_score=None
             if gs.early_reject_margin is None
             else s.min_score - gs.early_reject_margin,
@@ -354,9 +389,12 @@ class MapFrontEnd:
         return loops or rejected("uninformative")
 
     def _pairs(self, lines, contacts, pose):
-        """Point-to-line pairs of the contacts at ``pose`` (world) with the map's ``lines``
+        """Point-to-surface pairs of the contacts at ``pose`` (world) with the map's ``lines``
         (tree, points, normals, whisks): the Jacobian ``(m, 3)``, the signed distances
-        ``(m,)`` and each pair's map whisk ``(m,)``."""
+        ``(m,)`` and each pair's map whisk ``(m,)``. Where one circle or line fits the paired
+        map points within ``point_sigma_m`` (a wall), its normals at the contacts are used, so
+        its symmetry (the turn about the centre, the slide) gets exactly no information;
+        elsewhere each map point's own normal."""
         tree, points, normals, owner = lines
         world = geometry.transform_points(pose, contacts)
         d, idx = tree.query(world, distance_upper_bound=self.s.correspondence_m)
@@ -364,5 +402,11 @@ class MapFrontEnd:
         idx = idx[ok]
         nrm = normals[idx]
         res = np.sum(nrm * (world[ok] - points[idx]), axis=1)
+        paired = points[np.unique(idx)]
+        if len(paired) >= 5:
+            surface = fit_circle_or_line(paired)
+            _, fit = surface_normal_and_distance(surface, paired)
+            if np.sqrt(np.mean(fit**2)) <= self.s.point_sigma_m:
+                nrm, res = surface_normal_and_distance(surface, world[ok])
         nb = nrm @ geometry.rotation_matrix(pose[2])  # world normal into k's frame: R^T n
         return point_to_line_jacobian(contacts[ok], nb), res, owner[idx]
