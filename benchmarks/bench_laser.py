@@ -44,7 +44,7 @@ ONE_THREAD = dict(
     OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1", NUMBA_NUM_THREADS="1"
 )
 #: Methods of this benchmark that are not built-in names.
-ALIASES = {"scan-matching": "tslam.scan_odometry:ScanMatching"}
+ALIASES = {"scan-matching": "tslam.backends.scan_matching:ScanMatching"}
 #: Published figures on the Intel log (absolute translational error, m, mean and std), and
 #: figures measured on this machine by the people who set the issue.
 REFERENCES = {

@@ -31,7 +31,7 @@ OUT = Path(__file__).resolve().parent / "results" / "bench_match_bias.json"
 
 def submap(steps, poses, centre, start, stop, contact_voxel, free_voxel):
     from tslam import geometry
-    from tslam import scan_matching as sm
+    from tslam import matching as sm
 
     c, f = [], []
     for i in range(max(start, 0), min(stop, len(steps))):
@@ -46,7 +46,7 @@ def submap(steps, poses, centre, start, stop, contact_voxel, free_voxel):
 
 def measure(log: str, gap: int, settings: dict | None = None, n_pairs: int = 150) -> dict:
     from tslam import geometry, sources
-    from tslam import scan_matching as sm
+    from tslam import matching as sm
     from tslam.backends.pose_graph import Settings
 
     s = Settings(**(settings or {}))
@@ -71,11 +71,17 @@ def measure(log: str, gap: int, settings: dict | None = None, n_pairs: int = 150
             observed_radius=s.observed_radius_m,
         )  # fmt: skip
         r = sm.match(
-            ref, src_c, truth, search_xy=0.12, search_theta=0.3, free_points=src_f,
-            free_weight=s.free_weight, levels=s.search_levels, icp_method=s.icp_method,
-            icp_max_distance=s.icp_max_distance_m, covariance=s.match_covariance,
-            independent_points=s.independent_points, min_sigma=s.match_min_sigma,
-            region=s.match_region, min_observed=s.min_observed_fraction,
+            ref, src_c, truth, free_points=src_f,
+            search=sm.SearchOptions(
+                search_xy=0.12, search_theta=0.3, free_weight=s.free_weight,
+                levels=s.search_levels, region=s.match_region,
+                min_observed=s.min_observed_fraction,
+            ),
+            icp_options=sm.IcpOptions(method=s.icp_method, max_distance=s.icp_max_distance_m),
+            information=sm.InformationOptions(
+                method=s.match_covariance, independent_points=s.independent_points,
+                min_sigma=s.match_min_sigma,
+            ),
         )  # fmt: skip
         e = r.pose[:2] - truth[:2]
         along.append(float(e @ truth[:2] / dist))

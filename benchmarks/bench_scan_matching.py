@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from tslam import geometry, sources
-from tslam import scan_matching as sm
+from tslam import matching as sm
+from tslam.matching.icp import icp_open3d
 
 OUT = Path(__file__).resolve().parent / "results" / "bench_scan_matching.json"
 
@@ -53,10 +54,10 @@ def main(n_pairs: int = 80) -> dict:
     rng = np.random.default_rng(0)
     methods = {
         "search only": None,
-        "own point-to-line": lambda r, p, x: sm.icp(r, p, x, "point-to-line", 0.04, 30),
-        "own point-to-point": lambda r, p, x: sm.icp(r, p, x, "point-to-point", 0.04, 30),
-        "open3d point-to-point": lambda r, p, x: sm.icp_open3d(r, p, x, "point-to-point", 0.04),
-        "open3d point-to-plane": lambda r, p, x: sm.icp_open3d(r, p, x, "point-to-plane", 0.04),
+        "own point-to-line": lambda r, p, x: sm.icp.icp(r, p, x, "point-to-line", 0.04, 30),
+        "own point-to-point": lambda r, p, x: sm.icp.icp(r, p, x, "point-to-point", 0.04, 30),
+        "open3d point-to-point": lambda r, p, x: icp_open3d(r, p, x, "point-to-point", 0.04),
+        "open3d point-to-plane": lambda r, p, x: icp_open3d(r, p, x, "point-to-plane", 0.04),
     }
     err = {m: [] for m in methods}
     times = {m: [] for m in methods}
@@ -69,7 +70,8 @@ def main(n_pairs: int = 80) -> dict:
         truth = geometry.ominus(gt[k], gt[j])
         guess = geometry.compose(truth, [0.05, -0.05, 0.15])
         t0 = time.perf_counter()
-        found = sm.correlative_search(ref, source, guess, 0.15, 0.3, levels=3, runner_up=False)
+        search = sm.SearchOptions(search_xy=0.15, search_theta=0.3, levels=3)
+        found = sm.correlative_search(ref, source, guess, options=search, runner_up=False)
         times["search only"].append(time.perf_counter() - t0)
         n_used += 1
         for name, fn in methods.items():

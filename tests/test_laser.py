@@ -1,4 +1,4 @@
-"""Tests of the range front-end (tslam/laser.py), the scan odometry (tslam/scan_odometry.py) and
+"""Tests of the range front-end (tslam/laser.py), the scan odometry (tslam/matching/) and
 the laser benchmark pipeline on a synthesised CARMEN log unlike the Intel one (ROBOTLASER1,
 361 beams, 8 m maximum range, 10 Hz, a laser mounted off the robot's centre)."""
 
@@ -10,10 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tslam import geometry, laser, odometry, scan_odometry, sources
+from tslam import geometry, laser, odometry, sources
 from tslam.backends.base import Step
 from tslam.errors import FormatError
 from tslam.logs import carmen, relations
+from tslam.matching import scan_odometry
+from tslam.matching.icp import Submap, _nearest
 from tslam.metrics import relation_errors
 from tslam.robot.arena import Arena
 
@@ -176,12 +178,12 @@ def test_submap_nearest_neighbour_agrees_with_brute_force():
     rng = np.random.default_rng(3)
     pts = rng.uniform(-3, 3, (400, 2))
     normals = np.tile([0.0, 1.0], (400, 1))
-    sub = scan_odometry.Submap(pts, normals, cell_m=0.1, voxel_m=0.0)
+    sub = Submap(pts, normals, cell_m=0.1, voxel_m=0.0)
     assert len(sub) == 400 and sub.start[-1] == 400
     queries = rng.uniform(-3.5, 3.5, (300, 2))
     for gate in (0.05, 0.2, 0.5):
         for q in queries:
-            k = scan_odometry._nearest(
+            k = _nearest(
                 q[0], q[1], sub.origin[0], sub.origin[1], sub.cell, sub.nx, sub.ny, sub.start,
                 sub.points, gate,
             )  # fmt: skip
@@ -191,7 +193,7 @@ def test_submap_nearest_neighbour_agrees_with_brute_force():
             else:
                 assert k == -1
     # thinning keeps the newest of points closer than voxel_m in a cell
-    twin = scan_odometry.Submap(
+    twin = Submap(
         np.array([[0.01, 0.01], [0.02, 0.01]]), np.zeros((2, 2)), cell_m=0.1, voxel_m=0.03
     )
     np.testing.assert_allclose(twin.points, [[0.02, 0.01]])
@@ -217,7 +219,7 @@ def test_match_scan_recovers_a_known_pose_from_an_offset_guess():
     res = scan_odometry.match_scan(
         room_scan(true), guess, so.submap, np.array([1.0, 1.0, 1.0]), so.settings
     )
-    assert res.ok and res.n_pairs > 200
+    assert res.ok and res.n_inliers > 200
     np.testing.assert_allclose(res.pose, true, atol=2e-3)
 
 

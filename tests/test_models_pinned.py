@@ -17,8 +17,8 @@ from tslam.backends import pose_graph
 from tslam.backends.base import RunContext, Step, make_backend
 from tslam.backends.particle_filter import ParticleFilter, motion
 from tslam.backends.pf_reference import ReferenceParticleFilter
+from tslam.matching import MatchResult
 from tslam.odometry import fit_odometry_model
-from tslam.scan_matching import MatchResult
 
 # ---------------------------------------------------------------- the particle filter, by hand
 # A 0.5 m map of 0.1 m cells centred on the origin: 5 x 5 cells, cell (ix, iy) covering

@@ -12,8 +12,8 @@ scan gives
   long return): the space the beam crossed.
 
 Decimation keeps a run fast: contacts come from every ``beam_stride``-th beam, free points from
-every ``free_beam_stride``-th beam. The scan matcher (:mod:`tslam.scan_odometry`) sees every
-``match_beam_stride``-th beam's end (``Step.extras["scan_points"]``, robot frame).
+every ``free_beam_stride``-th beam. The scan matcher (:mod:`tslam.matching.scan_odometry`) sees
+every ``match_beam_stride``-th beam's end (``Step.extras["scan_points"]``, robot frame).
 
 Settings for laser logs live in a packaged YAML file, ``tslam/data/config/laser.yaml`` (sections
 ``front_end``, ``scan_odometry`` and one per back-end, ``backends``); :func:`load_config` reads
@@ -108,7 +108,7 @@ def load_config(path: str | Path | None = None) -> LaserConfig:
         err = exc.errors()[0]
         where = ".".join(str(p) for p in err["loc"])
         raise FormatError(path, f"{where}: {err['msg']}") from None
-    from tslam import scan_odometry
+    from tslam.matching import scan_odometry
 
     try:
         scan_odometry.Settings(**config.scan_odometry)

@@ -97,6 +97,7 @@ BUILTIN = {
     "dead-reckoning": "tslam.backends.dead_reckoning:DeadReckoning",
     "pf": "tslam.backends.particle_filter:ParticleFilter",
     "graph": "tslam.backends.pose_graph:PoseGraph",
+    "scan-matching": "tslam.backends.scan_matching:ScanMatching",
 }
 
 
@@ -115,7 +116,8 @@ def _import(module_name: str):
 
 
 def resolve_backend(name: str) -> type:
-    """A built-in name (``pf``, ``graph``, ``dead-reckoning``) or ``package.module:Class``."""
+    """A built-in name (``pf``, ``graph``, ``dead-reckoning``, ``scan-matching``) or
+    ``package.module:Class``."""
     target = BUILTIN.get(name, name)
     if ":" not in target:
         raise UsageError(

@@ -166,7 +166,7 @@ class Settings(pydantic.BaseModel):
     proposal: Literal["odometry", "scan-match"] = pydantic.Field(
         "odometry",
         description="motion from the step's odometry, or from its scan-matched increment "
-        "(tslam.scan_odometry, laser logs)",
+        "(tslam.matching.scan_odometry, laser logs)",
     )
     regularise_bandwidth: float = pydantic.Field(
         0.0,
@@ -735,7 +735,7 @@ class ParticleFilter:
         # proposal_samples > 1: the step's log-weight increments, set while moving
         self._proposal_gain: np.ndarray | None = None
         if s.proposal == "scan-match":
-            from tslam import scan_odometry
+            from tslam.matching import scan_odometry
 
             self._scan_odometry = scan_odometry.for_context(context)
         self.best = 0

@@ -14,7 +14,7 @@ variables and factors; then **loop closures**:
   is near, gated by the Mahalanobis distance ``dp^T (S + near_m^2 I)^-1 dp <= candidate_chi2``,
   ``S`` the sum of the two keyframes' marginal position covariances from iSAM2 (in the world
   frame); the ``max_candidates`` nearest (by that distance) are matched;
-- matching (:func:`tslam.scan_matching.match`): the current submap against the candidate's
+- matching (:func:`tslam.matching.match`): the current submap against the candidate's
   reference, the contacts of steps ``j - reference_steps .. j + reference_steps`` placed by
   the current estimate in ``j``'s frame; correlative search around the estimated relative
   pose, ``search_sigmas`` marginal sigmas wide (clipped to ``search_xy_min/max_m``,
@@ -53,7 +53,7 @@ import numpy as np
 import pydantic
 
 from tslam import geometry
-from tslam import scan_matching as sm
+from tslam import matching as sm
 from tslam.backends import touch_map
 from tslam.backends.base import GridMap, RunContext, Step
 from tslam.backends.graph_optimizer import IncrementalOptimizer, PoseGraphOptimizer
@@ -83,7 +83,7 @@ class Settings(pydantic.BaseModel):
         "all",
         description="score a match over all source contacts, or only over those inside what "
         "the reference observed (within observed_radius_m of its contacts and free points; "
-        "tslam.scan_matching.correlative_search)",
+        "tslam.matching.correlative_search)",
     )
     observed_radius_m: float = pydantic.Field(
         0.04, gt=0, description="reach of a reference point's observation (match_region)"
@@ -107,7 +107,7 @@ class Settings(pydantic.BaseModel):
     odometry_source: Literal["odometry", "scan-match"] = pydantic.Field(
         "odometry",
         description="odometry factors from the step's odometry, or from its scan-matched "
-        "increment (tslam.scan_odometry, laser logs)",
+        "increment (tslam.matching.scan_odometry, laser logs)",
     )
     # matching
     field_resolution_m: float = pydantic.Field(
@@ -291,7 +291,7 @@ class PoseGraph:
         )
         self._scan_odometry = None
         if self.s.odometry_source == "scan-match":
-            from tslam import scan_odometry
+            from tslam.matching import scan_odometry
 
             self._scan_odometry = scan_odometry.for_context(context)
         self._dr: list[np.ndarray] = []  # dead reckoning of the input, (3,) per step
@@ -523,26 +523,29 @@ class PoseGraph:
             ref,
             kf.contacts,
             guess,
-            search_xy=search_xy,
-            search_theta=search_th,
             free_points=kf.free,
-            free_weight=s.free_weight,
-            levels=s.search_levels,
-            distinct_xy=s.distinct_xy_m,
-            distinct_theta=s.distinct_theta,
-            icp_method=s.icp_method,
-            icp_max_distance=s.icp_max_distance_m,
+            search=sm.SearchOptions(
+                search_xy=search_xy,
+                search_theta=search_th,
+                free_weight=s.free_weight,
+                levels=s.search_levels,
+                distinct_xy=s.distinct_xy_m,
+                distinct_theta=s.distinct_theta,
+                region=s.match_region,
+                min_observed=s.min_observed_fraction,
+            ),
+            icp_options=sm.IcpOptions(method=s.icp_method, max_distance=s.icp_max_distance_m),
+            information=sm.InformationOptions(
+                method=s.match_covariance,
+                point_sigma=s.point_sigma_m,
+                min_sigma=s.match_min_sigma,
+                max_sigma=s.match_max_sigma,
+                independent_points=s.independent_points,
+            ),
             overlap_distance=s.overlap_distance_m,
-            point_sigma=s.point_sigma_m,
-            min_sigma=s.match_min_sigma,
-            max_sigma=s.match_max_sigma,
-            independent_points=s.independent_points,
-            covariance=s.match_covariance,
             min_search_score=None
             if s.early_reject_margin is None
             else s.min_score - s.early_reject_margin,
-            region=s.match_region,
-            min_observed=s.min_observed_fraction,
         )
         self._timers.match_s += time.perf_counter() - t0
         self._timers.n_matches += 1

@@ -14,9 +14,9 @@ correspondences (an empty scan, a new place) the odometry increment stands.
 
 :class:`ScanOdometry` is what a back-end uses: ``refine(step)`` returns the step with its
 ``odometry`` replaced by the refined increment and its ``odometry_sigma`` by ``sigma_m`` /
-``sigma_rad`` (the step's own sigma where the match failed). The scan is
-``step.extras["scan_points"]`` (robot frame, in beam order) where the source gives one, else the
-step's contacts. It keeps its own pose chain, so it is the same for every back-end.
+``sigma_rad`` (the step's own sigma where the match failed). The scan is the ``points`` of the
+step's :class:`~tslam.sensors.laser.LaserScan` (robot frame, in beam order) where it has one,
+else the step's contacts. It keeps its own pose chain, so it is the same for every back-end.
 """
 
 from __future__ import annotations
@@ -31,10 +31,12 @@ import pydantic
 
 from tslam import geometry
 from tslam.backends.base import Step
+from tslam.matching.icp import IcpResult, Submap, gate_schedule, icp_to_submap
+from tslam.sensors.laser import LaserScan
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ScanOdometry", "Settings", "match_scan", "scan_normals"]
+__all__ = ["ScanOdometry", "Settings", "for_context", "match_scan", "scan_normals"]
 
 
 class Settings(pydantic.BaseModel):
@@ -138,178 +140,21 @@ def scan_normals(points: np.ndarray, k: int, max_gap: float) -> np.ndarray:
     return _scan_normals(pts, int(k), float(max_gap))
 
 
-@numba.njit(cache=True)
-def _bucket(points, normals, ox, oy, cell, nx, ny, min_dist):
-    """Counting sort of points into cells, newest (last) first; within a cell a point closer
-    than ``min_dist`` to one already kept is dropped."""
-    n = len(points)
-    cells = np.empty(n, dtype=np.int64)
-    counts = np.zeros(nx * ny + 1, dtype=np.int64)
-    for i in range(n):
-        ix = int((points[i, 0] - ox) / cell)
-        iy = int((points[i, 1] - oy) / cell)
-        cells[i] = iy * nx + ix
-        counts[cells[i] + 1] += 1
-    for c in range(nx * ny):
-        counts[c + 1] += counts[c]
-    fill = counts[:-1].copy()
-    order = np.empty(n, dtype=np.int64)
-    for i in range(n - 1, -1, -1):
-        order[fill[cells[i]]] = i
-        fill[cells[i]] += 1
-    out_p = np.empty((n, 2))
-    out_n = np.empty((n, 2))
-    start = np.zeros(nx * ny + 1, dtype=np.int64)
-    m = 0
-    md2 = min_dist * min_dist
-    for c in range(nx * ny):
-        first = m
-        for q in range(counts[c], counts[c + 1]):
-            i = order[q]
-            keep = True
-            for r in range(first, m):
-                dx, dy = out_p[r, 0] - points[i, 0], out_p[r, 1] - points[i, 1]
-                if dx * dx + dy * dy < md2:
-                    keep = False
-                    break
-            if keep:
-                out_p[m, 0], out_p[m, 1] = points[i, 0], points[i, 1]
-                out_n[m, 0], out_n[m, 1] = normals[i, 0], normals[i, 1]
-                m += 1
-        start[c + 1] = m
-    return out_p[:m], out_n[:m], start
-
-
-class Submap:
-    """Points ``(M, 2)`` and unit normals ``(M, 2)`` (world frame) bucketed in square cells of
-    ``cell_m`` for nearest-neighbour queries within a gate. Of points closer than ``voxel_m``
-    in one cell only the newest (last given) is kept."""
-
-    def __init__(self, points: np.ndarray, normals: np.ndarray, cell_m: float, voxel_m: float):
-        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
-        normals = np.ascontiguousarray(normals, dtype=np.float64).reshape(-1, 2)
-        self.cell = float(cell_m)
-        lo = points.min(0) - cell_m if len(points) else np.zeros(2)
-        hi = points.max(0) + cell_m if len(points) else np.zeros(2)
-        self.origin = lo
-        self.nx, self.ny = (int(v) + 1 for v in np.ceil((hi - lo) / cell_m))
-        self.points, self.normals, self.start = _bucket(
-            points, normals, lo[0], lo[1], self.cell, self.nx, self.ny, float(voxel_m)
-        )
-
-    def __len__(self) -> int:
-        return len(self.points)
-
-
-@numba.njit(cache=True)
-def _nearest(px, py, ox, oy, cell, nx, ny, start, mp, gate):
-    cx = int(np.floor((px - ox) / cell))
-    cy = int(np.floor((py - oy) / cell))
-    ring = int(np.ceil(gate / cell))
-    best = gate * gate
-    found = -1
-    for iy in range(max(cy - ring, 0), min(cy + ring + 1, ny)):
-        for ix in range(max(cx - ring, 0), min(cx + ring + 1, nx)):
-            c = iy * nx + ix
-            for k in range(start[c], start[c + 1]):
-                dx = mp[k, 0] - px
-                dy = mp[k, 1] - py
-                d = dx * dx + dy * dy
-                if d < best:
-                    best = d
-                    found = k
-    return found
-
-
-@numba.njit(cache=True)
-def _icp(
-    points, guess, prior_info, ox, oy, cell, nx, ny, start, mp, mn, gates, info_r, huber, min_pairs
-):
-    pose = guess.copy()
-    n_pairs = 0
-    rms = np.nan
-    it = 0
-    h = np.zeros((3, 3))
-    g = np.zeros(3)
-    min_gate = gates[-1]
-    for it in range(1, len(gates) + 1):
-        gate = gates[it - 1]
-        c, s = np.cos(pose[2]), np.sin(pose[2])
-        h[:, :] = 0.0
-        g[:] = 0.0
-        n_pairs = 0
-        sq = 0.0
-        for i in range(len(points)):
-            wx = c * points[i, 0] - s * points[i, 1] + pose[0]
-            wy = s * points[i, 0] + c * points[i, 1] + pose[1]
-            k = _nearest(wx, wy, ox, oy, cell, nx, ny, start, mp, gate)
-            if k < 0:
-                continue
-            n_pairs += 1
-            nxk, nyk = mn[k, 0], mn[k, 1]
-            r = nxk * (wx - mp[k, 0]) + nyk * (wy - mp[k, 1])
-            sq += r * r
-            a = abs(r)
-            w = info_r if a <= huber else info_r * huber / a
-            j0, j1, j2 = nxk, nyk, nyk * (wx - pose[0]) - nxk * (wy - pose[1])
-            h[0, 0] += w * j0 * j0
-            h[0, 1] += w * j0 * j1
-            h[0, 2] += w * j0 * j2
-            h[1, 1] += w * j1 * j1
-            h[1, 2] += w * j1 * j2
-            h[2, 2] += w * j2 * j2
-            g[0] += w * j0 * r
-            g[1] += w * j1 * r
-            g[2] += w * j2 * r
-        if n_pairs < min_pairs:
-            return guess.copy(), n_pairs, np.nan, it, False
-        h[1, 0] = h[0, 1]
-        h[2, 0] = h[0, 2]
-        h[2, 1] = h[1, 2]
-        dth = pose[2] - guess[2]
-        dth = (dth + np.pi) % (2.0 * np.pi) - np.pi
-        dev0, dev1 = pose[0] - guess[0], pose[1] - guess[1]
-        for d in range(3):
-            h[d, d] += prior_info[d]
-        g[0] += prior_info[0] * dev0
-        g[1] += prior_info[1] * dev1
-        g[2] += prior_info[2] * dth
-        delta = -np.linalg.solve(h, g)
-        pose += delta
-        rms = np.sqrt(sq / n_pairs)
-        small = abs(delta[0]) + abs(delta[1]) < 1e-4 and abs(delta[2]) < 1e-4
-        if small and gate <= min_gate:
-            break
-    pose[2] = (pose[2] + np.pi) % (2.0 * np.pi) - np.pi
-    return pose, n_pairs, rms, it, True
-
-
-def _better(a: MatchResult, b: MatchResult | None) -> bool:
+def _better(a: IcpResult, b: IcpResult | None) -> bool:
     """``a`` explains more of the scan than ``b``: more pairs at the final gate, then a lower
     rms (a failed match explains nothing)."""
     if not a.ok:
         return False
     if b is None or not b.ok:
         return True
-    return (a.n_pairs, -a.rms_m) > (b.n_pairs, -b.rms_m)
+    return (a.n_inliers, -a.rms) > (b.n_inliers, -b.rms)
 
 
 def _gates(s: Settings) -> np.ndarray:
-    """The correspondence gate of each iteration: ``coarse_iterations`` from
-    ``max_correspondence_m`` down to ``min_correspondence_m`` (geometric), then the smallest
-    until ``iterations`` (ICP stops early once it has converged at the smallest gate)."""
-    n = min(s.coarse_iterations, s.iterations)
-    coarse = np.geomspace(s.max_correspondence_m, s.min_correspondence_m, n)
-    return np.concatenate([coarse, np.full(s.iterations - n, s.min_correspondence_m)])
-
-
-@dataclasses.dataclass
-class MatchResult:
-    pose: np.ndarray  # (3,) world pose of the scan
-    n_pairs: int
-    rms_m: float
-    iterations: int
-    ok: bool
+    """The correspondence gate of each iteration (:func:`tslam.matching.icp.gate_schedule`)."""
+    return gate_schedule(
+        s.max_correspondence_m, s.min_correspondence_m, s.coarse_iterations, s.iterations
+    )
 
 
 def match_scan(
@@ -319,30 +164,14 @@ def match_scan(
     prior_sigma: np.ndarray,
     s: Settings,
     gates: np.ndarray | None = None,
-) -> MatchResult:
+) -> IcpResult:
     """Point-to-line ICP of ``points (P, 2)`` (robot frame) against ``submap`` (world frame)
     from ``guess (3,)``, with a Gaussian prior of ``prior_sigma (3,)`` on ``guess`` (see the
-    module docstring). Returns the matched pose and fit statistics."""
-    prior_info = 1.0 / np.maximum(np.asarray(prior_sigma, float), 1e-6) ** 2
+    module docstring): :func:`tslam.matching.icp.icp_to_submap` with the settings ``s``."""
     gates = _gates(s) if gates is None else gates
-    pose, n_pairs, rms, it, ok = _icp(
-        np.ascontiguousarray(points, dtype=np.float64),
-        np.asarray(guess, dtype=np.float64),
-        prior_info,
-        float(submap.origin[0]),
-        float(submap.origin[1]),
-        submap.cell,
-        submap.nx,
-        submap.ny,
-        submap.start,
-        submap.points,
-        submap.normals,
-        gates,
-        1.0 / s.residual_sigma_m**2,
-        s.huber_m,
-        s.min_pairs,
+    return icp_to_submap(
+        submap, points, guess, prior_sigma, gates, s.residual_sigma_m, s.huber_m, s.min_pairs
     )
-    return MatchResult(pose, int(n_pairs), float(rms), int(it), bool(ok))
 
 
 class ScanOdometry:
@@ -364,7 +193,9 @@ class ScanOdometry:
     def refine(self, step: Step) -> Step:
         """The step with its odometry refined by its scan (see the module docstring)."""
         s = self.settings
-        raw = np.asarray(step.extras.get("scan_points", step.contacts), dtype=float).reshape(-1, 2)
+        scan = step.observation
+        raw = scan.points if isinstance(scan, LaserScan) else step.contacts
+        raw = np.asarray(raw, dtype=float).reshape(-1, 2)
         points = raw[thin(raw, s.point_spacing_m)] if len(raw) else raw
         self.n_steps += 1
         odometry = np.asarray(step.odometry, dtype=float)
@@ -410,12 +241,12 @@ class ScanOdometry:
         extras = dict(step.extras)
         extras["scan_match"] = {
             "ok": bool(result is not None and result.ok),
-            "n_pairs": 0 if result is None else result.n_pairs,
-            "rms_m": np.nan if result is None else result.rms_m,
+            "n_pairs": 0 if result is None else result.n_inliers,
+            "rms_m": np.nan if result is None else result.rms,
         }
         return dataclasses.replace(step, odometry=increment, odometry_sigma=sigma, extras=extras)
 
-    def _distinct(self, a: MatchResult, b: MatchResult | None) -> bool:
+    def _distinct(self, a: IcpResult, b: IcpResult | None) -> bool:
         """The two matches reached different poses (beyond the final gate at ``lever_m``)."""
         if b is None or not b.ok:
             return True
@@ -452,23 +283,3 @@ def for_context(context) -> ScanOdometry:
     """The scan odometry a back-end builds for a run: the settings the log's source gave
     (``context.meta["scan_odometry"]``, from ``laser.yaml`` for laser logs), else defaults."""
     return ScanOdometry(**dict(context.meta.get("scan_odometry") or {}))
-
-
-class ScanMatching:
-    """Back-end ``tslam.scan_odometry:ScanMatching``: dead reckoning over the scan-matched
-    increments (Kümmerle et al. 2009's "scan matching" row); no map, no loop closure."""
-
-    class Settings(pydantic.BaseModel):
-        model_config = pydantic.ConfigDict(extra="forbid")
-
-    def __init__(self, context, rng):
-        self._pose = np.asarray(context.initial_pose, dtype=float).copy()
-        self._odometry = for_context(context)
-
-    def step(self, step: Step) -> np.ndarray:
-        step = self._odometry.refine(step)
-        self._pose = geometry.compose(self._pose, step.odometry)
-        return self._pose
-
-    def diagnostics(self) -> dict:
-        return self._odometry.diagnostics()

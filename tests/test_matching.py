@@ -1,10 +1,10 @@
-"""Scan matching: known shifts and rotations, an exhaustive-search oracle, ambiguity of a wall."""
+"""tslam.matching: known shifts and rotations, an exhaustive-search oracle, ambiguity of a wall."""
 
 import numpy as np
 import pytest
 
 from tslam import geometry
-from tslam import scan_matching as sm
+from tslam import matching as sm
 from tslam.errors import TslamError
 
 
@@ -45,7 +45,7 @@ def test_match_recovers_shift_and_rotation(truth):
     ref = sm.Reference.build(pts)
     # The source is the same submap seen from the pose `truth` (in the reference frame).
     src = geometry.transform_points(geometry.inverse(truth), pts) + rng.normal(0, 0.002, pts.shape)
-    r = sm.match(ref, src, search_xy=0.2, search_theta=0.3)
+    r = sm.match(ref, src, search=sm.SearchOptions(search_xy=0.2, search_theta=0.3))
     assert np.hypot(*(r.pose[:2] - truth[:2])) < 0.004
     assert abs(geometry.wrap_angle(r.pose[2] - truth[2])) < 0.01
     assert r.overlap > 0.95
@@ -60,7 +60,8 @@ def test_search_with_a_far_initial_guess_finds_the_truth_inside_the_window():
     ref = sm.Reference.build(pts)
     truth = np.array([0.05, 0.03, 0.1])
     src = geometry.transform_points(geometry.inverse(truth), pts)
-    r = sm.match(ref, src, initial=(-0.1, 0.15, -0.15), search_xy=0.25, search_theta=0.4)
+    window = sm.SearchOptions(search_xy=0.25, search_theta=0.4)
+    r = sm.match(ref, src, initial=(-0.1, 0.15, -0.15), search=window)
     assert np.hypot(*(r.pose[:2] - truth[:2])) < 0.004
     assert abs(r.pose[2] - truth[2]) < 0.01
 
@@ -71,9 +72,8 @@ def test_branch_and_bound_equals_exhaustive_search():
     ref = sm.Reference.build(pts, resolution=0.01)
     src = geometry.transform_points(geometry.inverse([0.031, -0.017, 0.08]), pts)[::3]
     free = rng.uniform(-0.2, 0.2, (40, 2))
-    found = sm.correlative_search(
-        ref, src, search_xy=0.06, search_theta=0.1, theta_step=0.02, free_points=free, levels=2
-    )
+    window = sm.SearchOptions(search_xy=0.06, search_theta=0.1, theta_step=0.02, levels=2)
+    found = sm.correlative_search(ref, src, options=window, free_points=free)
 
     def score(pose):
         s = ref.likelihood(geometry.transform_points(pose, src)).mean()
@@ -114,7 +114,7 @@ def test_icp_recovers_a_nearby_pose_exactly(method, truth):
     pts = submap(np.random.default_rng(5), noise=0.0)
     ref = sm.Reference.build(pts)
     src = geometry.transform_points(geometry.inverse(truth), pts)
-    out = sm.icp(ref, src, initial=(0.0, 0.0, 0.0), method=method, max_iterations=50)
+    out = sm.icp.icp(ref, src, initial=(0.0, 0.0, 0.0), method=method, max_iterations=50)
     np.testing.assert_allclose(out.pose, truth, atol=1e-6)
     assert out.converged and out.rms < 1e-6
 
@@ -134,11 +134,13 @@ def test_bad_input_is_refused():
     with pytest.raises(TslamError, match="finite"):
         sm.match(ref, np.array([[np.nan, 0.0]]))
     with pytest.raises(TslamError, match="ICP method"):
-        sm.icp(ref, np.array([[0.0, 0.0]]), method="nope")
+        sm.icp.icp(ref, np.array([[0.0, 0.0]]), method="nope")
     with pytest.raises(TslamError, match="needs a reference with seen"):
-        sm.correlative_search(ref, np.array([[0.0, 0.0]]), region="observed")
+        sm.correlative_search(
+            ref, np.array([[0.0, 0.0]]), options=sm.SearchOptions(region="observed")
+        )
     with pytest.raises(TslamError, match="unknown region"):
-        sm.correlative_search(ref, np.array([[0.0, 0.0]]), region="nope")
+        sm.correlative_search(ref, np.array([[0.0, 0.0]]), options=sm.SearchOptions(region="nope"))
 
 
 def test_early_rejection_stops_after_the_search_and_keeps_its_result():
@@ -146,21 +148,20 @@ def test_early_rejection_stops_after_the_search_and_keeps_its_result():
     pts = submap(rng)
     ref = sm.Reference.build(pts)
     src = geometry.transform_points(geometry.inverse([0.03, -0.02, 0.05]), pts)
-    full = sm.match(ref, src, search_xy=0.1, search_theta=0.2, covariance="sampled")
-    # below the threshold: the same search, then nothing (no ICP, no information)
-    early = sm.match(
-        ref, src, search_xy=0.1, search_theta=0.2, covariance="sampled", min_search_score=1.01
+    kw = dict(
+        search=sm.SearchOptions(search_xy=0.1, search_theta=0.2),
+        information=sm.InformationOptions(method="sampled"),
     )
+    full = sm.match(ref, src, **kw)
+    # below the threshold: the same search, then nothing (no ICP, no information)
+    early = sm.match(ref, src, **kw, min_search_score=1.01)
     np.testing.assert_array_equal(early.search_pose, full.search_pose)
     assert early.search_score == full.search_score
     np.testing.assert_array_equal(early.pose, full.search_pose)
     assert early.icp_iterations == 0 and np.isnan(early.ambiguity)
     assert np.all(early.information == 0) and np.all(np.isinf(np.diag(early.covariance)))
     # above it: exactly the full match
-    kept = sm.match(
-        ref, src, search_xy=0.1, search_theta=0.2, covariance="sampled",
-        min_search_score=full.search_score - 0.01,
-    )  # fmt: skip
+    kept = sm.match(ref, src, **kw, min_search_score=full.search_score - 0.01)
     np.testing.assert_array_equal(kept.pose, full.pose)
     np.testing.assert_array_equal(kept.information, full.information)
 
@@ -179,11 +180,18 @@ def test_observed_region_score_is_not_pulled_into_the_reference():
     ref_pts = stepped_wall(-0.2, 0.2)
     seen = np.c_[np.linspace(-0.2, 0.2, 41), np.full(41, 0.08)]  # swept free tips beside it
     src = stepped_wall(0.05, 0.35)
-    kw = dict(search_xy=0.25, search_theta=0.02, theta_step=0.01, levels=3, runner_up=False)
-    plain = sm.correlative_search(sm.Reference.build(ref_pts, margin=0.3), src, **kw)
+    kw = dict(search_xy=0.25, search_theta=0.02, theta_step=0.01, levels=3)
+    plain = sm.correlative_search(
+        sm.Reference.build(ref_pts, margin=0.3),
+        src,
+        options=sm.SearchOptions(**kw),
+        runner_up=False,
+    )
     ref = sm.Reference.build(ref_pts, margin=0.3, observed=seen, observed_radius=0.04)
     assert np.all(ref.observed(src[src[:, 0] < 0.2])) and not np.any(ref.observed(src[-5:]))
-    found = sm.correlative_search(ref, src, region="observed", **kw)
+    found = sm.correlative_search(
+        ref, src, options=sm.SearchOptions(**kw, region="observed"), runner_up=False
+    )
     assert plain.pose[0] < -0.05  # the plain score tucks the source in
     assert abs(found.pose[0]) <= 0.01 + 1e-9  # no pull: within a cell of the truth
     assert abs(found.pose[1]) <= 0.01 + 1e-9 and abs(found.pose[2]) <= 0.01 + 1e-9
@@ -196,10 +204,11 @@ def test_observed_region_branch_and_bound_equals_exhaustive_search():
     ref = sm.Reference.build(pts[pts[:, 0] < 0.1], resolution=0.01, observed=seen)
     src = geometry.transform_points(geometry.inverse([0.031, -0.017, 0.08]), pts)[::3]
     free = rng.uniform(-0.2, 0.2, (40, 2))
-    found = sm.correlative_search(
-        ref, src, search_xy=0.06, search_theta=0.1, theta_step=0.02, free_points=free,
-        levels=2, region="observed", min_observed=0.4,
+    window = sm.SearchOptions(
+        search_xy=0.06, search_theta=0.1, theta_step=0.02, levels=2, region="observed",
+        min_observed=0.4,
     )  # fmt: skip
+    found = sm.correlative_search(ref, src, options=window, free_points=free)
 
     def score(pose):
         moved = geometry.transform_points(pose, src)
