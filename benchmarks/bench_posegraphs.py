@@ -43,11 +43,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from tslam import geometry  # noqa: E402
-from tslam.backends.graph_optimizer import (  # noqa: E402
-    PoseGraphOptimizer,
-    consistent_loop_closures,
-    optimize_g2o_file,
-)
+from tslam.backends.graph_optimizer import PoseGraphOptimizer  # noqa: E402
+from tslam.backends.loop_consistency import consistent_loop_closures  # noqa: E402
+from tslam.graph_file import optimize_g2o_file  # noqa: E402
 from tslam.logs.g2o import read_g2o, with_false_loop_closures, write_g2o  # noqa: E402
 from tslam.logs.tum import read_tum  # noqa: E402
 

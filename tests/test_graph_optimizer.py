@@ -13,12 +13,12 @@ from tslam import geometry
 from tslam.backends.graph_optimizer import (
     IncrementalOptimizer,
     PoseGraphOptimizer,
-    consistent_loop_closures,
     isotropic_weights,
-    optimize_g2o_file,
     sesync_cost,
 )
+from tslam.backends.loop_consistency import consistent_loop_closures
 from tslam.errors import TslamError, UsageError
+from tslam.graph_file import optimize_g2o_file
 from tslam.logs.g2o import (
     PoseGraphFile,
     first_vertices,

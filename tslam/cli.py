@@ -343,11 +343,11 @@ def _add_graph(sub):
 
 
 def _cmd_graph(args) -> int:
-    from tslam.backends import graph_optimizer
+    from tslam.graph_file import optimize_g2o_file
 
     _refuse_existing_file(args.out, args.overwrite)
     with doing(f"optimising {args.file}"):
-        out = graph_optimizer.optimize_g2o_file(
+        out = optimize_g2o_file(
             args.file, isotropic=args.isotropic, robust=args.robust, out=args.out
         )
     if args.json:

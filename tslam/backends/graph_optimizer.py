@@ -13,12 +13,12 @@ Poses are ``(x, y, theta)`` (``tslam.geometry``); a factor between ``i`` and ``j
 pose of ``j`` in the frame of ``i``. Keys are non-negative integers. Noise is given either as
 per-channel standard deviations ``sigmas`` (m, m, rad) or as a 3 x 3 information matrix.
 
-The pose-graph tool (``tslam graph``) is :func:`optimize_g2o_file`. With ``isotropic=True`` each
-edge is weighed as SE-Sync does (Rosen et al., IJRR 2019): from the file's information ``I``,
-``tau = 2 / trace(inv(I_tt))`` and ``kappa = I_thth``; the factor has translation sigma
-``tau^-1/2`` and rotation sigma ``(2 kappa)^-1/2``, the small-angle form of SE-Sync's cost
-(:func:`sesync_cost`). :func:`consistent_loop_closures` is the outlier check that
-``tslam graph --robust gnc`` runs before GNC (docs/pose_graph_optimizer.md).
+Beside them, the maths of an edge, numpy only: gtsam's ``BetweenFactorPose2`` residual and
+error (:func:`between_residuals`, :func:`between_errors`), SE-Sync's isotropic weights and cost
+(Rosen et al., IJRR 2019: :func:`isotropic_weights`, :func:`sesync_cost`) and the spanning-tree
+initialisation (:func:`odometry_initialisation`). The loop-closure consistency check is
+:mod:`tslam.backends.loop_consistency`; the ``tslam graph`` command's file handling is
+:mod:`tslam.graph_file` (docs/pose_graph_optimizer.md).
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ import logging
 import time
 from collections import deque
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -40,10 +39,10 @@ __all__ = [
     "IncrementalOptimizer",
     "OptimizeResult",
     "PoseGraphOptimizer",
+    "between_errors",
+    "between_residuals",
     "isotropic_weights",
-    "consistent_loop_closures",
     "odometry_initialisation",
-    "optimize_g2o_file",
     "sesync_cost",
 ]
 
@@ -119,7 +118,7 @@ def odometry_initialisation(keys, edges, measurements, root: int, root_pose=(0.0
     return poses
 
 
-def _residuals(poses_i, poses_j, measurements) -> np.ndarray:
+def between_residuals(poses_i, poses_j, measurements) -> np.ndarray:
     """``Logmap(z^-1 (x_i^-1 x_j))`` ``(E, 3)``: gtsam's ``BetweenFactorPose2`` residual."""
     d = geometry.ominus(
         geometry.ominus(np.asarray(poses_j, float), np.asarray(poses_i, float)),
@@ -139,170 +138,11 @@ def _residuals(poses_i, poses_j, measurements) -> np.ndarray:
     return np.column_stack([v, w])
 
 
-def _closure_errors(poses_i, poses_j, measurements, information) -> np.ndarray:
+def between_errors(poses_i, poses_j, measurements, information) -> np.ndarray:
     """gtsam's ``BetweenFactorPose2`` error (half the squared Mahalanobis norm of
     ``Logmap(z^-1 (x_i^-1 x_j))``) of each edge at the given end poses, vectorised."""
-    e = _residuals(poses_i, poses_j, measurements)
+    e = between_residuals(poses_i, poses_j, measurements)
     return 0.5 * np.einsum("na,nab,nb->n", e, np.asarray(information, float).reshape(-1, 3, 3), e)
-
-
-def _innovation_d2(marginals, poses, i, j, z, information) -> float:
-    """Squared Mahalanobis norm of edge ``(i, j)``'s residual ``e = Logmap(z^-1 (x_i^-1 x_j))``
-    under ``inv(information) + J C J^T``: ``C`` the 6 x 6 joint marginal of ``x_i, x_j`` (gtsam's
-    right-perturbation tangent spaces) and ``J = [-Ad(h^-1), I]`` with ``h = x_i^-1 x_j``, the
-    first-order derivative of ``h`` (that of the Logmap, near the identity, taken as I)."""
-    gtsam = _gtsam()
-    keys = gtsam.KeyVector()
-    keys.append(int(i))
-    keys.append(int(j))
-    joint = np.asarray(marginals.jointMarginalCovariance(keys).fullMatrix())
-    h = geometry.ominus(poses[j], poses[i])
-    jac = np.hstack([-np.asarray(_pose2(geometry.inverse(h)).AdjointMap()), np.eye(3)])
-    total = np.linalg.inv(information) + jac @ joint @ jac.T
-    residual = _residuals(poses[i], poses[j], z)[0]
-    return float(residual @ np.linalg.solve(total, residual))
-
-
-def consistent_loop_closures(
-    keys,
-    edges,
-    measurements,
-    information,
-    first_pose=(0.0, 0.0, 0.0),
-    window: int = 10,
-    probability: float = 0.99,
-    max_rounds: int = 5,
-    min_support: int = 2,
-    variance_factor: bool = True,
-) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Which loop closures are consistent: a pairwise check, then a check at the optimum.
-
-    The odometry is the edges ``(k, k+1)`` between consecutive ``keys`` (it must reach every
-    key); every other edge is a loop closure. Returns ``(accepted (E,) bool, poses (N, 3),
-    info)``: odometry always accepted; ``poses`` the optimum (order of ``keys``) of the odometry
-    and the accepted closures; ``info`` counts per stage.
-
-    1. Pairwise consistency (in the spirit of Olson's single-cluster graph partitioning and
-       Mangelson et al.'s PCM, ICRA 2018): two closures ``a = (i, j)`` and ``b = (k, l)``
-       (oriented so ``i < j``) whose ends are within ``window`` poses of each other
-       (``|i - k| <= window`` and ``|j - l| <= window``) close a cycle with two short stretches
-       of odometry: ``z_a (+) odo(j -> l) (+) z_b^-1 (+) odo(k -> i)`` is the identity for two
-       true closures. The odometry stretches are read off dead reckoning. The pair agrees when
-       the cycle's squared Mahalanobis norm under
-       ``Sigma_a + Sigma_b + (|j - l| + |i - k|) * mean odometry covariance`` (a first-order
-       sum that ignores the rotation of covariances along the cycle) is below the
-       ``probability`` quantile of chi-square(3). A closure with at least ``min_support``
-       agreeing neighbours is *supported*. A random false closure almost never is (no
-       neighbour, or ones that disagree; with ``min_support=1``, 1 or 2 of 560 random false
-       closures on Olson's Manhattan found one agreeing neighbour by chance, with 2 none did);
-       an isolated true closure is not either, and is judged in step 2.
-    2. Check at the optimum: optimise (LM) the odometry plus the accepted closures (first the
-       supported ones). An accepted closure stays if its error there (gtsam's ``factor.error``,
-       half its squared Mahalanobis residual) is below half that chi-square quantile; a
-       closure left out comes in if its *innovation* passes the chi-square test: its residual
-       under its own covariance plus that of the estimated relative pose of its two ends
-       (:func:`_innovation_d2`, from gtsam's joint marginals), so that a true closure into a
-       weakly constrained part of the graph (whose estimate the missing closure would move) is
-       not rejected for its large residual alone. With ``variance_factor`` both covariances
-       are first scaled by the a posteriori variance factor ``s0^2 = chi2 / redundancy`` of the
-       accepted graph at its optimum (clipped to [1e-6, 1]; ``redundancy = 3 (edges - poses
-       + 1)``): where the files' information is pessimistic (Olson's Manhattan: ``s0^2`` =
-       0.023) the unscaled test lets false closures into weak parts of the graph. Repeated
-       until the set no longer changes (at most ``max_rounds``); ``info["variance_factor"]``
-       lists ``s0^2`` per round.
-    """
-    from scipy.stats import chi2
-
-    gtsam = _gtsam()
-    keys = np.asarray(keys, dtype=np.int64)
-    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    z = np.asarray(measurements, dtype=float).reshape(-1, 3)
-    info = np.asarray(information, dtype=float).reshape(-1, 3, 3)
-    index = {int(k): n for n, k in enumerate(keys)}
-    a = np.array([index[int(i)] for i in edges[:, 0]], dtype=np.int64)
-    b = np.array([index[int(j)] for j in edges[:, 1]], dtype=np.int64)
-    odometry = b == a + 1
-    first = np.full(len(keys), -1)
-    for e in np.flatnonzero(odometry)[::-1]:
-        first[b[e]] = e
-    if np.any(first[1:] < 0):
-        missing = int(keys[1:][first[1:] < 0][0])
-        raise TslamError(f"no odometry edge into vertex {missing}: cannot check loop closures")
-    quantile = float(chi2.ppf(probability, 3))
-    # dead reckoning along the odometry
-    steps = np.zeros((len(keys), 3))
-    steps[1:] = z[first[1:]]
-    dr = np.zeros((len(keys), 3))
-    dr[0] = first_pose
-    for k in range(1, len(keys)):
-        dr[k] = geometry.compose(dr[k - 1], steps[k])
-    odo_cov = np.linalg.inv(info[odometry]).mean(axis=0)
-    # 1. pairwise consistency of nearby closures
-    lc = np.flatnonzero(~odometry)
-    flip = a[lc] > b[lc]
-    lo, hi = np.where(flip, b[lc], a[lc]), np.where(flip, a[lc], b[lc])
-    zl = z[lc].copy()
-    zl[flip] = geometry.inverse(zl[flip])
-    cov = np.linalg.inv(info[lc])
-    support = np.zeros(len(lc), dtype=np.int64)
-    for n in range(len(lc)):
-        near = (np.abs(lo - lo[n]) <= window) & (np.abs(hi - hi[n]) <= window)
-        near[n] = False
-        k = np.flatnonzero(near)
-        if not len(k):
-            continue
-        cycle = geometry.compose(zl[n], geometry.ominus(dr[hi[k]], dr[hi[n]]))
-        cycle = geometry.compose(cycle, geometry.inverse(zl[k]))
-        cycle = geometry.compose(cycle, geometry.ominus(dr[lo[n]], dr[lo[k]]))
-        cycle[:, 2] = geometry.wrap_angle(cycle[:, 2])
-        n_odo = np.abs(hi[k] - hi[n]) + np.abs(lo[k] - lo[n])
-        total = cov[n] + cov[k] + n_odo[:, None, None] * odo_cov
-        d2 = np.einsum("na,nab,nb->n", cycle, np.linalg.inv(total), cycle)
-        support[n] = int(np.sum(d2 < quantile))
-    accepted = odometry.copy()
-    accepted[lc[support >= min_support]] = True
-    stats = {"closures": int(len(lc)), "supported": int(np.sum(support >= min_support))}
-
-    # 2. the check at the optimum, repeated
-    def factor(e):
-        model = gtsam.noiseModel.Gaussian.Information(info[e])
-        return gtsam.BetweenFactorPose2(int(a[e]), int(b[e]), _pose2(z[e]), model)
-
-    prior = gtsam.PriorFactorPose2(0, _pose2(first_pose), _noise_model((GAUGE_SIGMA,) * 3))
-    poses = dr
-    rounds = 0
-    stats_rounds: list[float] = []
-    for rounds in range(1, int(max_rounds) + 1):  # noqa: B007
-        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-        graph.add(prior)
-        for e in np.flatnonzero(accepted):
-            graph.add(factor(e))
-        for k in range(len(keys)):
-            values.insert(k, _pose2(poses[k]))
-        result = gtsam.LevenbergMarquardtOptimizer(graph, values, _lm_params(100, 1e-8)).optimize()
-        poses = _values_to_array(result, range(len(keys)))
-        u = _closure_errors(poses[a], poses[b], z, info)
-        again = odometry | (accepted & (u < 0.5 * quantile))
-        # a closure left out is judged by its innovation: residual covariance plus the
-        # uncertainty of the estimated relative pose (joint marginal of its two ends)
-        out = np.flatnonzero(~accepted)
-        # a posteriori variance factor: chi2 / redundancy of the accepted graph at its optimum
-        redundancy = 3 * (int(np.sum(accepted)) - (len(keys) - 1))
-        factor2 = 2.0 * float(np.sum(u[accepted])) / max(redundancy, 1)
-        factor2 = float(np.clip(factor2, 1e-6, 1.0)) if variance_factor else 1.0
-        stats_rounds.append(factor2)
-        if len(out):
-            marginals = gtsam.Marginals(graph, result)
-            for e in out:
-                if u[e] > 1e3 * quantile / factor2:
-                    continue  # hopeless: skip the marginal
-                d2 = _innovation_d2(marginals, poses, a[e], b[e], z[e], info[e])
-                again[e] = d2 / factor2 < quantile
-        if np.array_equal(again, accepted):
-            break
-        accepted = again
-    stats.update(accepted=int(np.sum(accepted[lc])), rounds=rounds, variance_factor=stats_rounds)
-    return accepted, poses, stats
 
 
 @dataclass(frozen=True)
@@ -810,127 +650,3 @@ class IncrementalOptimizer:
         """The 3 x 3 marginal covariance of ``key`` in gtsam's tangent order (x, y, theta),
         in the frame of the pose (gtsam's right-perturbation convention)."""
         return np.asarray(self._isam.marginalCovariance(int(key)))
-
-
-def _write_poses(path, ids, poses, header=None) -> None:
-    from tslam.logs.tum import write_tum
-
-    write_tum(path, np.asarray(ids, dtype=float), poses, header=header)
-
-
-def optimize_g2o_file(
-    path,
-    isotropic: bool = False,
-    robust: str = "none",
-    out=None,
-    initial: str = "lago",
-    window: int = 10,
-) -> dict:
-    """Optimise a 2-D g2o pose graph; the ``tslam graph`` command.
-
-    Weights: the file's information matrices, or SE-Sync's isotropic weights
-    (:func:`isotropic_weights`) with ``isotropic=True``: translation sigma ``tau^-1/2``, rotation
-    sigma ``(2 kappa)^-1/2``. Gauge: a tight prior (:data:`GAUGE_SIGMA`) on every ``FIX``
-    vertex, else on the lowest vertex id, at its file pose (or the origin). Initial values:
-    ``initial="lago"`` (gtsam's LAGO over the graph, the default), ``"file"`` (the file's
-    vertices) or ``"odometry"`` (spanning-tree composition).
-
-    ``robust="gnc"``: the odometry is the edges ``(k, k+1)`` between consecutive ids; the loop
-    closures first pass :func:`consistent_loop_closures` (``window``) and the survivors then
-    go through GNC with the TLS loss (``PoseGraphOptimizer.optimize("gnc")``, the odometry
-    known inliers), starting from the check's optimum. Without such an odometry chain only
-    GNC runs, from the odometry initialisation. ``out`` writes the poses as TUM rows with the
-    vertex id as the time.
-
-    Returns a dict:
-
-    - ``cost``: SE-Sync's objective (:func:`sesync_cost`)
-      ``f = sum_e kappa_e ||R_j - R_i R_ij||_F^2 + tau_e ||t_j - t_i - R_i t_ij||^2`` over the
-      inlier edges (all edges unless ``robust``), ``tau = 2 / trace(inv(I_tt))`` and
-      ``kappa = I_thth`` from each edge's information ``I`` in the file, whatever the weights
-      optimised; the number SE-Sync's f* refers to;
-    - ``chi2``: ``sum_e r_e^T W_e r_e`` over the inlier edges, ``r_e`` gtsam's
-      ``Logmap(z^-1 (x_i^-1 x_j))`` and ``W_e`` the information that was optimised (the
-      file's, or the isotropic one): twice gtsam's ``graph.error`` without the gauge prior;
-    - ``iterations``: of the final Levenberg-Marquardt run; ``time_s``: initialisation, check
-      and optimisation (not reading the file); ``n_poses``, ``n_edges``; ``n_outliers``: loop
-      closures left out by the check or by GNC (0 unless ``robust``); ``initial``: the
-      initialisation used; ``robust``.
-    """
-    from tslam.logs.g2o import read_g2o
-
-    if robust not in ("none", "gnc"):
-        raise UsageError(f"robust must be 'none' or 'gnc', got {robust!r}")
-    if initial not in ("lago", "file", "odometry"):
-        raise UsageError(f"unknown initialisation {initial!r}: use lago, file or odometry")
-    g = read_g2o(path)
-    if initial == "file" and not g.has_initial_poses:
-        raise UsageError(f"{path}: the file has no initial poses for every vertex; use lago")
-    tau, kappa = isotropic_weights(g.information)
-    if isotropic:
-        info = np.zeros((g.n_edges, 3, 3))
-        info[:, 0, 0] = info[:, 1, 1] = tau
-        info[:, 2, 2] = 2.0 * kappa
-    else:
-        info = g.information
-    start = g.poses if g.has_initial_poses else np.zeros_like(g.poses)
-    anchors = g.fixed if len(g.fixed) else g.ids[:1]
-    t0 = time.perf_counter()
-    inlier = np.ones(g.n_edges, dtype=bool)
-    seed = None
-    used = initial
-    if robust == "gnc":
-        used = "odometry"
-        try:
-            inlier, seed, check = consistent_loop_closures(
-                g.ids, g.edges, g.measurements, info, start[0], window=window
-            )
-            used = "consistency check"
-        except TslamError as exc:
-            log.warning("%s: %s; GNC alone", path, exc)
-            seed = None
-    ia, ja = g.index_of(g.edges[:, 0]), g.index_of(g.edges[:, 1])
-    odometry = ja == ia + 1
-
-    opt = PoseGraphOptimizer()
-    for vid, pose in zip(g.ids, start if seed is None else seed, strict=True):
-        opt.add_variable(int(vid), pose)
-    for vid in anchors:
-        opt.add_prior(int(vid), start[g.index_of(vid)])
-    edge_factor = {}
-    for e in np.flatnonzero(inlier):
-        (i, j), z = g.edges[e], g.measurements[e]
-        edge_factor[e] = opt.add_factor(
-            int(i), int(j), z, information=info[e], known_inlier=bool(odometry[e])
-        )
-    if seed is None:
-        if robust == "gnc" or initial == "odometry":
-            opt.initialise("odometry")
-            used = "odometry"
-        elif initial == "lago":
-            used = opt.initialise("lago")
-    result = opt.optimize("gnc" if robust == "gnc" else "lm")
-    for e, k in edge_factor.items():
-        inlier[e] = result.weights[k] > 0.5
-    elapsed = time.perf_counter() - t0
-    keys, poses = opt.estimates()
-    pa, pb = poses[ia[inlier]], poses[ja[inlier]]
-    cost = sesync_cost(pa, pb, g.measurements[inlier], tau[inlier], kappa[inlier])
-    chi2 = 2.0 * float(np.sum(_closure_errors(pa, pb, g.measurements[inlier], info[inlier])))
-    n_outliers = int(np.sum(~inlier))
-    if out is not None:
-        _write_poses(
-            out, keys, poses, header=f"tslam graph {Path(path).name}: vertex id as the time"
-        )
-    log.info("%s: cost %.6g chi2 %.6g in %d iterations", path, cost, chi2, result.iterations)
-    return {
-        "cost": cost,
-        "chi2": chi2,
-        "iterations": result.iterations,
-        "time_s": elapsed,
-        "n_poses": int(g.n_poses),
-        "n_edges": int(g.n_edges),
-        "n_outliers": n_outliers,
-        "initial": used,
-        "robust": robust,
-    }
