@@ -126,7 +126,7 @@ def test_aliases_and_yaml_spec_match_the_options(env, tmp_path):
          "particles=8,16", "--grid", "noise_level=0.5", "--realisations", "2", "--seed", "3",
          "--out", str(tmp_path / "o")]
     )  # fmt: skip
-    from_args = sweep.spec_from_args(args)
+    from_args = cli.spec_from_args(args)
     assert from_file.identity() == from_args.identity()
     assert from_file.out == str(tmp_path / "o")
     tasks = sweep.expand(from_args)
@@ -274,7 +274,7 @@ def test_a_killed_sweep_resumes_without_redoing_or_losing_runs(env, tmp_path):
     assert f"{k} already done, {16 - k} ran now" in resumed.stdout
     ids = [json.loads(line)["run_id"] for line in store.read_text().splitlines()]
     full = tmp_path / "full"
-    s = sweep.spec_from_args(cli.build_parser().parse_args([*args, "--out", str(full)]))
+    s = cli.spec_from_args(cli.build_parser().parse_args([*args, "--out", str(full)]))
     sweep.run_sweep(s, client=env["client"])
     assert sorted(ids) == sorted(t.run_id for t in sweep.expand(s))  # each exactly once
     assert sorted(p.name for p in (killed / "runs").iterdir()) == sorted(ids)

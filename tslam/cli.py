@@ -417,11 +417,59 @@ def _quiet_dask(args) -> None:
         logging.getLogger("distributed").setLevel(logging.WARNING)
 
 
+def parse_grid(items: list[str] | None) -> dict[str, list]:
+    """``["n_particles=32,100", "noise_level=0.5"]`` -> ``{"n_particles": [32, 100], ...}``."""
+    grid: dict[str, list] = {}
+    for item in items or []:
+        key, sep, values = item.partition("=")
+        key = key.strip()
+        if not sep or not key or not values.strip():
+            raise UsageError(f"--grid expects key=v1,v2,..., got {item!r}")
+        if key in grid:
+            raise UsageError(f"--grid {key!r} is given twice")
+        grid[key] = [_literal(v.strip()) for v in values.split(",")]
+    return grid
+
+
+def spec_from_args(args):
+    """The :class:`tslam.sweep.SweepSpec` of ``tslam bench``: a YAML file, or the options
+    (which override the file's)."""
+    from tslam import sweep
+
+    if args.spec:
+        data = sweep.load_spec_file(args.spec).model_dump()
+        where = args.spec
+    else:
+        data = {}
+        where = "tslam bench"
+    if args.log:
+        data["logs"] = list(args.log)
+    if args.methods:
+        data["methods"] = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if args.grid:
+        data["grid"] = parse_grid(args.grid)
+    for name in ("realisations", "seed", "out", "max_steps", "preset"):
+        value = getattr(args, name, None)
+        if value is not None:
+            data[name] = value
+    for name, option in (("logs", "--log"), ("methods", "--methods"), ("out", "--out")):
+        if not data.get(name):
+            raise UsageError(f"{where}: {option} is required (or give a sweep file)")
+    if args.spec and getattr(args, "out", None) is None:
+        folder = Path(args.spec).resolve().parent
+        if not Path(data["out"]).resolve().is_relative_to(folder):
+            raise UsageError(
+                f"{where}: its out: {data['out']} is outside the sweep file's folder; a sweep "
+                "file writes only inside its own folder: give --out to write elsewhere"
+            )
+    return sweep.build_spec(data, where)
+
+
 def _cmd_bench(args) -> int:
     from tslam import sweep
 
     _quiet_dask(args)
-    spec = sweep.spec_from_args(args)
+    spec = spec_from_args(args)
     commands.prepare_logs(spec.logs, progress=not args.quiet)
     with doing(f"running the sweep into {spec.out}"):
         summary = sweep.run_sweep(

@@ -1,6 +1,7 @@
 """Sweeps: many runs of (log, method, settings, noise level, seed) on Dask, into a resumable store.
 
-A sweep is described by a :class:`SweepSpec` (from ``tslam bench`` options or a YAML file):
+A sweep is described by a :class:`SweepSpec` (a YAML file, :func:`load_spec_file`, or the
+options of ``tslam bench``, :func:`tslam.cli.spec_from_args`):
 logs, methods, a grid of values, per-method fixed settings, the number of realisations and a
 seed. :func:`expand` turns it into a deterministic list of :class:`RunTask`; :func:`run_sweep`
 executes them on a Dask distributed cluster (a local one by default) and writes the sweep folder:
@@ -179,33 +180,6 @@ class SweepOutcome:
 
 
 # ---------------------------------------------------------------- the spec
-def parse_value(text: str):
-    """``'3'`` -> 3, ``'0.1'`` -> 0.1, ``'true'`` -> True, anything else stays a string."""
-    text = text.strip()
-    if text.lower() in ("true", "false"):
-        return text.lower() == "true"
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
-
-
-def parse_grid(items: Iterable[str]) -> dict[str, list]:
-    """``["n_particles=32,100", "noise_level=0.5"]`` -> ``{"n_particles": [32, 100], ...}``."""
-    grid: dict[str, list] = {}
-    for item in items or []:
-        key, sep, values = item.partition("=")
-        key = key.strip()
-        if not sep or not key or not values.strip():
-            raise UsageError(f"--grid expects key=v1,v2,..., got {item!r}")
-        if key in grid:
-            raise UsageError(f"--grid {key!r} is given twice")
-        grid[key] = [parse_value(v) for v in values.split(",")]
-    return grid
-
-
 def _check_keys(data, path) -> None:
     """Every mapping key in a sweep file is a name (a string), however deep."""
     stack = [data]
@@ -246,7 +220,8 @@ def _no_alias_loader():
     return Loader
 
 
-def _build_spec(data: dict, where: str) -> SweepSpec:
+def build_spec(data: dict, where: str) -> SweepSpec:
+    """A :class:`SweepSpec` from a mapping; a bad field is a UsageError naming ``where``."""
     try:
         return SweepSpec(**data)
     except pydantic.ValidationError as exc:
@@ -332,38 +307,7 @@ def load_spec_file(path: str | Path) -> SweepSpec:
         module, sep, function = data["summary"].rpartition(":")
         if sep and module.endswith(".py") and not Path(module).is_absolute():
             data["summary"] = f"{base / module}:{function}"
-    return _build_spec(data, str(path))
-
-
-def spec_from_args(args) -> SweepSpec:
-    """The spec of ``tslam bench``: a YAML file, or the options (which override the file's)."""
-    if args.spec:
-        data = load_spec_file(args.spec).model_dump()
-        where = args.spec
-    else:
-        data = {}
-        where = "tslam bench"
-    if args.log:
-        data["logs"] = list(args.log)
-    if args.methods:
-        data["methods"] = [m.strip() for m in args.methods.split(",") if m.strip()]
-    if args.grid:
-        data["grid"] = parse_grid(args.grid)
-    for name in ("realisations", "seed", "out", "max_steps", "preset"):
-        value = getattr(args, name, None)
-        if value is not None:
-            data[name] = value
-    for name, option in (("logs", "--log"), ("methods", "--methods"), ("out", "--out")):
-        if not data.get(name):
-            raise UsageError(f"{where}: {option} is required (or give a sweep file)")
-    if args.spec and getattr(args, "out", None) is None:
-        folder = Path(args.spec).resolve().parent
-        if not Path(data["out"]).resolve().is_relative_to(folder):
-            raise UsageError(
-                f"{where}: its out: {data['out']} is outside the sweep file's folder; a sweep "
-                "file writes only inside its own folder: give --out to write elsewhere"
-            )
-    return _build_spec(data, where)
+    return build_spec(data, str(path))
 
 
 # ---------------------------------------------------------------- expansion and validation
