@@ -1,5 +1,6 @@
 """docs/adding_a_sensor.md followed once: the toy range sensor of tests/toy_range_sensor.py,
-added in that one module, checked step by step and run through tslam's pipeline."""
+added in that one module plus its line in tslam.sensors.SENSORS, checked step by step and run
+through tslam's pipeline and its command line."""
 
 import math
 
@@ -7,8 +8,11 @@ import numpy as np
 import pytest
 import toy_range_sensor as toy
 
-from tslam import geometry, run
+from tslam import geometry, run, sensors, sources
 from tslam.backends.base import Step
+from tslam.cli import main
+from tslam.errors import FormatError, UsageError
+from tslam.sensors.laser import LaserScan
 
 
 def _distance_to_walls(points: np.ndarray) -> np.ndarray:
@@ -47,6 +51,8 @@ def test_the_source_gives_steps_in_the_robot_frame(log):
     for i in (0, 57, 239):
         s = steps[i]
         assert s.contacts.shape[1] == 2 and s.free.shape[1] == 2
+        assert isinstance(s.observation, LaserScan)
+        np.testing.assert_array_equal(s.observation.points, s.contacts)
         # Free points placed by the true pose: inside the room, outside the pillar, off the walls.
         free = geometry.transform_points(log.pose_gt[i], s.free)
         assert np.all(np.abs(free[:, 0]) < 3.0) and np.all(np.abs(free[:, 1]) < 2.0)
@@ -71,3 +77,35 @@ def test_the_particle_filter_maps_and_localises_with_the_new_sensor(log):
     assert pf.settings["free_weight"] == 1.0  # the sensor's own defaults reached the back-end
     # Measured: 0.069 m against 0.36 m for dead reckoning (seeds 0-2 alike).
     assert dr > 0.3 and pf.metrics["E_m"] < 0.1
+
+
+@pytest.fixture()
+def registered(monkeypatch):
+    """Step 5's one line: the toy's module in the registry, ahead of the laser's."""
+    monkeypatch.setattr(sensors, "SENSORS", {"range-ring": "toy_range_sensor", **sensors.SENSORS})
+
+
+def test_a_ring_file_is_read_by_the_laser_until_the_sensor_is_registered(log, tmp_path):
+    path = tmp_path / "room.ring"
+    toy.save(log, path)
+    with pytest.raises(FormatError):
+        sources.open_source(path)
+
+
+def test_the_registered_sensor_opens_its_files_and_runs_from_the_command_line(
+    log, tmp_path, registered
+):
+    path = tmp_path / "room.ring"
+    toy.save(log, path)
+    src = sources.open_source(path)
+    assert src.sensor == "range-ring" and src.n_steps == len(log.t)
+    np.testing.assert_array_equal(src.input_poses, toy.source(log).input_poses)
+    assert sources.open_source(path, max_steps=50).n_steps == 50
+    with pytest.raises(UsageError, match="noise level"):
+        sources.open_source(path, noise_level=0.5)
+    out = tmp_path / "pf"
+    assert main(["run", "--method", "pf", "--log", str(path), "--out", str(out), "--quiet"]) == 0
+    from_cli = run.RunResult.load(out)
+    direct = run.run(toy.source(log), "pf", seed=0)
+    np.testing.assert_allclose(from_cli.poses, direct.poses, rtol=0, atol=1e-12)
+    assert from_cli.settings["free_weight"] == 1.0  # the sensor's defaults, through the CLI

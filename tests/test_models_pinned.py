@@ -19,6 +19,7 @@ from tslam.backends.particle_filter import ParticleFilter, motion
 from tslam.backends.pf_reference import ReferenceParticleFilter
 from tslam.matching import MatchResult
 from tslam.odometry import fit_odometry_model
+from tslam.sensors.whisker import WhiskerSweep
 
 # ---------------------------------------------------------------- the particle filter, by hand
 # A 0.5 m map of 0.1 m cells centred on the origin: 5 x 5 cells, cell (ix, iy) covering
@@ -92,11 +93,16 @@ def _hand_log_likelihood(x, free_reward):
     return contact + math.log(0.2 + 0.8 * math.exp(arc)), p_contact < 0.12
 
 
+def _sweep_of(free):
+    """One whisker, based at the origin, that swept ``free`` without touching."""
+    return WhiskerSweep(free[None], np.array([False]), np.zeros((1, 2)), np.array([0.25]))
+
+
 def _hand_steps():
     sigma = np.array([0.1, 0.0, 0.0])  # the particles spread along x only
     return [
         # one whisker whose sweep samples are the free points: one arc per whisk
-        Step(k, float(k), np.zeros(3), sigma, CONTACT, free, extras={"sweep_tips": free[None]})
+        Step(k, float(k), np.zeros(3), sigma, CONTACT, free, observation=_sweep_of(free))
         for k, free in enumerate((FREE, FREE_2))
     ]
 

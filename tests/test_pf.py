@@ -16,6 +16,7 @@ from tslam.backends.particle_filter import (
 from tslam.backends.pf_reference import ReferenceParticleFilter
 from tslam.errors import TslamError, UsageError
 from tslam.robot.simulator import simulate
+from tslam.sensors.laser import LaserScan
 
 # a small map keeps the reference (whole dense maps per particle) quick
 SMALL = {"extent_m": 3.2, "resolution_m": 0.025, "tile_cells": 8}
@@ -293,9 +294,9 @@ def test_a_laser_like_step_with_hundreds_of_contacts():
     pf = ParticleFilter(ctx, np.random.default_rng(0), n_particles=50, blob_side="beyond")
     a = np.linspace(-np.pi / 2, np.pi / 2, 361)
     scan = np.stack([1.5 * np.cos(a), 1.5 * np.sin(a)], -1)
-    extras = {"laser_pose": np.zeros(3)}
+    obs = LaserScan(np.full(361, 1.5), a, np.ones(361, bool), np.zeros(3), scan)
     for k in range(3):
-        pose = pf.step(Step(k, float(k), np.zeros(3), ctx.odometry_sigma, scan, extras=extras))
+        pose = pf.step(Step(k, float(k), np.zeros(3), ctx.odometry_sigma, scan, observation=obs))
         pf.grids.check()
     assert np.all(np.isfinite(pose))
     m = pf.map()
@@ -306,9 +307,9 @@ def test_a_laser_like_step_with_hundreds_of_contacts():
 def test_contact_directions_point_from_the_whisker_base(short_log):
     src = sources.open_source(short_log, 1.0)
     st = next(s for s in src.steps() if len(s.contacts) > 2)
-    d = contact_directions(st, src.context, len(st.contacts))
+    d = contact_directions(st, len(st.contacts))
     np.testing.assert_allclose(np.hypot(d[:, 0], d[:, 1]), 1.0)
-    bases = src.context.array.base[st.extras["contact"], :2]
+    bases = src.context.array.base[st.observation.contact, :2]
     along = np.einsum("ij,ij->i", st.contacts - bases, d)
     np.testing.assert_allclose(along, np.linalg.norm(st.contacts - bases, axis=1))
 
@@ -316,8 +317,8 @@ def test_contact_directions_point_from_the_whisker_base(short_log):
 def test_ahead_directions_follow_the_sweep(short_log):
     src = sources.open_source(short_log, 1.0)
     st = next(s for s in src.steps() if len(s.contacts) > 2)
-    d = contact_directions(st, src.context, len(st.contacts), "ahead")
-    tips = st.extras["sweep_tips"][st.extras["contact"]]
+    d = contact_directions(st, len(st.contacts), "ahead")
+    tips = st.observation.tips[st.observation.contact]
     step_dir = tips[:, -1] - tips[:, -2]
     moving = np.hypot(*step_dir.T) > 0
     np.testing.assert_allclose(
@@ -367,10 +368,10 @@ def test_contacts_from_deflection_recover_the_radial_distance(short_log):
     src = sources.open_source(short_log, 1.0)
     moved, tips, true = [], [], []
     for k, st in enumerate(src.steps()):
-        hit = st.extras["contact"]
+        hit = st.observation.contact
         truth = short_log.contact_true[k][hit]
         ok = np.isfinite(truth[:, 0])
-        c = contacts_from_deflection(st, src.context, st.contacts, np.radians(3.0))
+        c = contacts_from_deflection(st, st.contacts, np.radians(3.0))
         moved.append(c[ok]), tips.append(st.contacts[ok]), true.append(truth[ok])
     moved, tips, true = (np.concatenate(a) for a in (moved, tips, true))
     err_moved = np.median(np.linalg.norm(moved - true, axis=1))
@@ -398,7 +399,7 @@ def heading_profile(log, settings, offsets):
     )  # fmt: skip
     m, best = pf.model, []
     for n, st in enumerate(src.steps()):
-        if n == 0 or st.extras["contact"].sum() < 3:
+        if n == 0 or st.observation.contact.sum() < 3:
             continue
         pf.poses = np.repeat(truth[n][None], len(offsets), axis=0)
         pf.poses[:, 2] += offsets
@@ -422,8 +423,8 @@ def test_a_pressed_whiskers_sweep_lies_in_the_surface_and_a_free_one_does_not(lo
     clearance = src.context.arena.clearance
     inside = {True: [], False: []}
     for n, st in enumerate(src.steps()):
-        pts, _, pressed = shaft_points(st, src.context, np.linspace(0.1, 1.0, 10), 3.0)
-        for w in np.flatnonzero(st.extras["contact"]):
+        pts, _, pressed = shaft_points(st, np.linspace(0.1, 1.0, 10), 3.0)
+        for w in np.flatnonzero(st.observation.contact):
             head = pts[w, :-1].reshape(-1, 2)  # every sample before the contact
             world = geometry.compose(
                 np.broadcast_to(src.ground_truth[n], (len(head), 3)),
@@ -452,9 +453,9 @@ def test_a_pressed_contact_scores_a_gap_and_not_a_penetration(long_log):
     )  # fmt: skip
     gained, checked = [], 0
     for n, st in enumerate(src.steps()):
-        if n == 0 or not st.extras["contact"].any():
+        if n == 0 or not st.observation.contact.any():
             continue
-        _, _, pressed = shaft_points(st, src.context, (1.0,), 3.0)
+        _, _, pressed = shaft_points(st, (1.0,), 3.0)
         for pf in (on, off):
             pf.poses = src.ground_truth[n][None].copy()
         a, b = on._clearance_log_likelihood(st)[0], off._clearance_log_likelihood(st)[0]
@@ -533,7 +534,7 @@ def test_the_sampled_proposal_weighs_to_the_same_posterior_with_fewer_wasted_par
     all_steps = list(src.steps())
     truth = long_log.pose_gt
     # the whisk with the most contacts: a posterior much narrower than the motion noise
-    n_hit = [int(np.sum(st.extras["contact"])) for st in all_steps]
+    n_hit = [int(np.sum(st.observation.contact)) for st in all_steps]
     i = int(np.argmax(n_hit[1:])) + 1
     steps = [all_steps[i - 1], all_steps[i]]
     start = truth[i - 1]

@@ -1,21 +1,27 @@
 """A toy range sensor added to tslam in one module, as docs/adding_a_sensor.md describes.
 
 The sensor: a ring of ``n_beams`` range finders on a robot's base (a low-resolution lidar,
-or a ring of sonars with narrow beams), in a room of straight walls. The module holds the three
-things a sensor needs: its log (:class:`RangeRingLog`, with a simulator so the test has ground
-truth), its geometry (ray casting, beam ends, free points) and its source (:func:`source`),
-which turns the log into what every back-end reads, a :class:`tslam.sources.Source`.
+or a ring of sonars with narrow beams), in a room of straight walls. The module holds what a
+sensor needs: its log (:class:`RangeRingLog`, a file format, ``.ring``, and a simulator so the
+test has ground truth), its geometry (ray casting, beam ends, free points), its source
+(:func:`source`), which turns the log into what every back-end reads, a
+:class:`tslam.sources.Source`, and the two functions of :mod:`tslam.sensors` (:func:`claims`,
+:func:`open_log`). With its line in ``tslam.sensors.SENSORS`` ``tslam run --log room.ring``
+runs it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
 from tslam import geometry, odometry
 from tslam.backends.base import RunContext, Step
+from tslam.errors import FormatError, UsageError
+from tslam.sensors.laser import LaserScan
 from tslam.sources import Source
 
 #: The room: walls as segments ((x0, y0), (x1, y1)), metres. A 6 m x 4 m room and a pillar.
@@ -51,7 +57,28 @@ class RangeRingLog:
     range_sigma: float
 
 
-# ---------------------------------------------------------------- geometry
+def save(log: RangeRingLog, path) -> None:
+    """Write ``log`` to ``path`` (a ``.ring`` file: a NumPy archive of its fields)."""
+    with open(path, "wb") as f:
+        np.savez(f, **asdict(log))
+
+
+def load(path) -> RangeRingLog:
+    """Read a ``.ring`` file; a file that is not one is a :class:`FormatError`."""
+    try:
+        with np.load(path) as data:
+            fields = {k: data[k] for k in RangeRingLog.__dataclass_fields__}
+    except (OSError, ValueError, KeyError) as exc:
+        raise FormatError(path, f"not a range-ring log: {exc}") from None
+    return RangeRingLog(
+        **{
+            **fields,
+            "max_range": float(fields["max_range"]),
+            "range_sigma": float(fields["range_sigma"]),
+        }
+    )
+
+
 def ray_cast(origin, directions, walls=WALLS, max_range: float = np.inf) -> np.ndarray:
     """Distance ``(B,)`` from ``origin (2,)`` along unit ``directions (B, 2)`` to the nearest
     wall, ``inf`` if none is hit within ``max_range``."""
@@ -81,7 +108,6 @@ def free_points(ranges, angles, max_range: float, spacing: float = 0.25) -> np.n
     return np.stack([d[k] * np.cos(angles[beam]), d[k] * np.sin(angles[beam])], -1)
 
 
-# ---------------------------------------------------------------- a simulated log
 def simulate(n_steps: int = 240, n_beams: int = 36, seed: int = 0) -> RangeRingLog:
     """The robot drives twice round the pillar on an ellipse; odometry drifts (5 % in distance,
     2 % in turn, a small steady bias in heading), ranges have 1 cm noise."""
@@ -113,7 +139,6 @@ def simulate(n_steps: int = 240, n_beams: int = 36, seed: int = 0) -> RangeRingL
     )
 
 
-# ---------------------------------------------------------------- the source
 #: Per-back-end defaults for this sensor (a source carries them; tslam.run applies them).
 BACKEND_SETTINGS = {
     "pf": {
@@ -130,19 +155,25 @@ BACKEND_SETTINGS = {
 }
 
 
-def source(log: RangeRingLog, odometry_sigma=(0.03, 0.03, 0.02)) -> Source:
+def source(
+    log: RangeRingLog,
+    name: str = "toy-range-ring",
+    relations=None,
+    max_steps: int | None = None,
+    odometry_sigma=(0.03, 0.03, 0.02),
+) -> Source:
     """The log as a :class:`tslam.sources.Source`: one step per reading of the ring."""
-    n = len(log.t)
-    inc = odometry.increments(log.odom_pose)
+    n = len(log.t) if max_steps is None else min(max_steps, len(log.t))
+    inc = odometry.increments(log.odom_pose[:n])
     sigma = np.asarray(odometry_sigma, dtype=float)
     context = RunContext(
-        kind="range-ring",
+        sensor="range-ring",
         initial_pose=log.pose_gt[0].copy(),
         n_steps=n,
         noise_level=1.0,
         odometry_sigma=sigma,
         sensor_range=log.max_range,
-        meta={"log": "toy-range-ring", "backend_settings": BACKEND_SETTINGS},
+        meta={"log": name, "backend_settings": BACKEND_SETTINGS},
     )
 
     def make_steps() -> Iterator[Step]:
@@ -150,6 +181,9 @@ def source(log: RangeRingLog, odometry_sigma=(0.03, 0.03, 0.02)) -> Source:
             r = log.ranges[i]
             hit = np.isfinite(r)
             contacts = beam_ends(r[hit], log.angles[hit])
+            # A range scan: the particle filter's one-sided blob starts at its mount, scan
+            # odometry matches its points.
+            scan = LaserScan(r, log.angles, hit, np.zeros(3), contacts)
             yield Step(
                 index=i,
                 t=float(log.t[i]),
@@ -157,22 +191,35 @@ def source(log: RangeRingLog, odometry_sigma=(0.03, 0.03, 0.02)) -> Source:
                 odometry_sigma=sigma,
                 contacts=contacts,
                 free=free_points(r, log.angles, log.max_range),
-                # The sensor's origin in the robot frame: back-ends trace free space from it.
-                extras={"laser_pose": np.zeros(3), "scan_points": contacts},
+                observation=scan,
             )
 
     initial = log.pose_gt[0]
     input_poses = odometry.dead_reckoning(initial, inc)
     return Source(
-        kind="range-ring",
-        name="toy-range-ring",
-        t=log.t.copy(),
+        name=name,
+        t=log.t[:n].copy(),
         odometry_input=inc,
         input_poses=input_poses,
         context=context,
         make_steps=make_steps,
-        ground_truth=log.pose_gt.copy(),
+        ground_truth=log.pose_gt[:n].copy(),
+        relations=relations,
     )
+
+
+def claims(log, options) -> bool:
+    """A :class:`RangeRingLog`, or a ``.ring`` file."""
+    return isinstance(log, RangeRingLog) or (isinstance(log, Path) and log.suffix == ".ring")
+
+
+def open_log(log, options) -> Source:
+    """The source of a log :func:`claims` accepts (a real sensor: no noise level to set)."""
+    if options.noise_level not in (None, 1.0):
+        raise UsageError("a range-ring log has no noise level to set")
+    if isinstance(log, Path):
+        log = load(log)
+    return source(log, options.name, options.relations, options.max_steps)
 
 
 def contacts_in_world(log: RangeRingLog, i: int) -> np.ndarray:

@@ -3,7 +3,7 @@ logs shipped in the repository's ``datasets/`` folder.
 
 A name is resolved before a path: ``shrewbot-arena`` is the default simulated log (made on first
 use, then read from the cache folder ``$TSLAM_CACHE``, default ``~/.cache/tslam``); ``intel`` is
-the Intel Research Lab CARMEN log. Anything else is taken as a path; a CARMEN log's reference
+the Intel Research Lab CARMEN log. Anything else is taken as a path; a log's reference
 relations are found beside it by name (``intel.relations`` beside ``intel.clf.bz2``, and
 ``run.relations`` beside a ROS bag ``run.bag`` or a ROS 2 bag folder ``run``).
 """
@@ -161,12 +161,13 @@ def resolve(name_or_path: str | Path, progress: bool = False) -> tuple[Path, Pat
 
 
 def sibling_relations(path: Path) -> Path | None:
-    """``intel.relations`` beside ``intel.clf.bz2`` (any compression suffix), if it exists."""
+    """``intel.relations`` beside ``intel.clf.bz2``, if it exists: the name without its
+    compression suffix and then its format's suffix, whatever the sensor (``run.bag``, a ROS 2
+    bag folder ``run``)."""
     base = path.name
     for suffix in (".gz", ".bz2", ".xz"):
         base = base.removesuffix(suffix)
-    for suffix in (".clf", ".log", ".gfs", ".bag", ".db3", ".mcap"):
-        base = base.removesuffix(suffix)
+    base = Path(base).stem
     candidate = path.with_name(base + ".relations")
     return candidate if candidate.exists() and candidate != path else None
 

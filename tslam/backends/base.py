@@ -19,7 +19,9 @@ step of the log, in order, and records the returned pose as the online estimate 
 
 Frames: ``Step.odometry`` is the motion from the previous step to this one, in the previous
 step's frame (so dead reckoning is ``pose = compose(pose, step.odometry)``); ``contacts`` and
-``free`` are points in the robot (head) frame of this step, metres.
+``free`` are points in the robot (head) frame of this step, metres. ``observation`` is the
+sensor's own reading (:mod:`tslam.sensors`) for back-ends that model a sensor; every other
+back-end reads ``contacts`` and ``free`` alone.
 """
 
 from __future__ import annotations
@@ -70,14 +72,16 @@ class Step:
     contacts: np.ndarray = field(default_factory=lambda: _EMPTY)  # (K, 2) sensed contacts
     free: np.ndarray = field(default_factory=lambda: _EMPTY)  # (M, 2) points sensed free
     deflection: np.ndarray | None = None  # (K,) contact strength, where the sensor gives one
-    extras: dict = field(default_factory=dict)  # sensor-specific data (e.g. raw laser ranges)
+    # the sensor's typed reading (tslam.sensors: WhiskerSweep, LaserScan), or None
+    observation: Any = None
+    extras: dict = field(default_factory=dict)  # annotations (scan odometry's match); unread
 
 
 @dataclass(frozen=True)
 class RunContext:
     """What a back-end may know before the first step."""
 
-    kind: str  # "whisker" or "laser"
+    sensor: str  # the name of the sensor that made the log (tslam.sensors.SENSORS)
     initial_pose: np.ndarray  # (3,) pose at step 0 (ground truth where known, else zeros)
     n_steps: int
     noise_level: float  # the paper's lambda

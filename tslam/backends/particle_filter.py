@@ -84,6 +84,8 @@ import pydantic
 from tslam import geometry, grid, resampling
 from tslam.backends.base import GridMap, RunContext, Step
 from tslam.errors import TslamError
+from tslam.sensors import whisker
+from tslam.sensors.laser import LaserScan
 
 log = logging.getLogger(__name__)
 
@@ -393,37 +395,18 @@ def build_model(context: RunContext, s: Settings) -> Model:
 
 
 def shaft_points(
-    step: Step, context: RunContext, fractions, pressed_deg: float = 0.0
+    step: Step, fractions, pressed_deg: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The clearance model's points: ``(W, S, F, 2)`` head frame, each whisker's shaft at
-    each of its ``S`` sweep samples (``step.extras["sweep_tips"]``) at ``fractions`` of the way
-    from its base to its tip; ``(W, S)`` which samples were swept free; and ``(W,)`` which
-    touching whiskers were *pressed*: their sweep spans under ``pressed_deg`` degrees (first to
-    last tip, seen from the base), so they touched from the start of it (the simulator then
-    reports the contact at the start angle and every sample of the sweep lies at or in the
-    surface). Swept free: every sample but a touching whisker's last (the contact), and none
-    of a pressed whisker's."""
-    tips = step.extras.get("sweep_tips")
-    hit = step.extras.get("contact")
-    if tips is None or hit is None:
+    """The clearance model's points of the step's :class:`~tslam.sensors.whisker.WhiskerSweep`
+    (:func:`tslam.sensors.whisker.shaft_points`: shaft points ``(W, S, F, 2)``, swept ``(W, S)``,
+    pressed ``(W,)``); a step without a sweep is an error."""
+    sweep = whisker_sweep(step)
+    if sweep is None:
         raise TslamError(
             f"step {step.index}: localisation_model=clearance needs the whiskers' sweeps "
-            "(extras 'sweep_tips' and 'contact': whisker logs)"
+            "(a WhiskerSweep observation: whisker logs)"
         )
-    tips = np.asarray(tips, dtype=float)
-    hit = np.asarray(hit, dtype=bool)
-    base = np.asarray(context.array.base, dtype=float)[:, :2]
-    f = np.asarray(fractions, dtype=float)
-    pts = base[:, None, None, :] + (tips[:, :, None, :] - base[:, None, None, :]) * f[:, None]
-    first, last = tips[:, 0] - base, tips[:, -1] - base
-    span = np.abs(
-        np.arctan2(first[:, 0] * last[:, 1] - first[:, 1] * last[:, 0], np.sum(first * last, 1))
-    )
-    pressed = hit & (span < np.radians(pressed_deg))
-    swept = np.ones(tips.shape[:2], dtype=bool)
-    swept[hit, -1] = False
-    swept[pressed] = False
-    return pts, swept, pressed
+    return whisker.shaft_points(sweep, fractions, pressed_deg)
 
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -541,70 +524,48 @@ def observations(step: Step) -> tuple[np.ndarray, np.ndarray]:
     return contacts, free
 
 
-def contacts_from_deflection(
-    step: Step, context: RunContext, contacts: np.ndarray, overshoot_rad: float
-) -> np.ndarray:
-    """Contacts moved from the whisker tip to the radial distance their bending implies.
+def whisker_sweep(step: Step) -> whisker.WhiskerSweep | None:
+    """The step's whisker sweep, or None for another sensor's step."""
+    obs = step.observation
+    return obs if isinstance(obs, whisker.WhiskerSweep) else None
 
-    A whisker whose base turns on by ``overshoot_rad`` after contact bends by about
-    ``overshoot * l / r`` (``l`` its floor length, ``r`` the base-to-contact distance), so
-    ``r = l * overshoot / deflection`` (clipped to ``[0, l]``); the contact is put at ``r``
-    along the line from the base to the tip. Needs ``step.deflection``, the touching whiskers
-    (``step.extras["contact"]``) and the array; otherwise the contacts are returned unchanged.
-    """
-    hit = step.extras.get("contact")
-    if step.deflection is None or hit is None or context.array is None or not len(contacts):
+
+def contacts_from_deflection(step: Step, contacts: np.ndarray, overshoot_rad: float) -> np.ndarray:
+    """Contacts moved from the whisker tip to the radial distance their bending implies
+    (:func:`tslam.sensors.whisker.contacts_from_deflection`). Needs ``step.deflection`` and the
+    step's whisker sweep; otherwise the contacts are returned unchanged."""
+    sweep = whisker_sweep(step)
+    if step.deflection is None or sweep is None or not len(contacts):
         return contacts
-    hit = np.asarray(hit, dtype=bool)
-    bases = np.asarray(context.array.base, dtype=float)[hit, :2]
-    length = np.asarray(context.array.floor_length, dtype=float)[hit]
-    deflection = np.asarray(step.deflection, dtype=float).reshape(-1)
-    if len(bases) != len(contacts) or len(deflection) != len(contacts):
-        return contacts
-    d = contacts - bases
-    norm = np.hypot(d[:, 0], d[:, 1])
-    r = np.where(deflection > 0, length * overshoot_rad / np.maximum(deflection, 1e-12), length)
-    r = np.minimum(r, norm)
-    scale = np.where(norm > 0, r / np.maximum(norm, 1e-12), 1.0)
-    return bases + d * scale[:, None]
+    return whisker.contacts_from_deflection(sweep, contacts, step.deflection, overshoot_rad)
 
 
 def free_group_size(step: Step) -> int:
-    """Free points per swept arc: ``S`` of ``step.extras["sweep_tips"]`` ``(W, S, 2)`` for
-    whisker logs, else 1 (each free point on its own)."""
-    tips = step.extras.get("sweep_tips")
-    if tips is None:
+    """Free points per swept arc: ``S`` of a whisker sweep's tips ``(W, S, 2)``, else 1 (each
+    free point on its own)."""
+    sweep = whisker_sweep(step)
+    if sweep is None:
         return 1
-    return int(np.shape(tips)[-2])
+    return int(np.shape(sweep.tips)[-2])
 
 
-def contact_directions(
-    step: Step, context: RunContext, n_contacts: int, side: str = "beyond"
-) -> np.ndarray:
+def contact_directions(step: Step, n_contacts: int, side: str = "beyond") -> np.ndarray:
     """Unit vectors ``(K, 2)``, head frame, pointing from each contact's free side into the
     surface, for the one-sided blob.
 
-    ``side="beyond"``: from the sensor's origin to the contact (the whisker's base for whisker
-    logs, ``step.extras["contact"]`` naming the whiskers that touched in the order of
-    ``step.contacts``; the laser's position for laser logs; else the head's origin).
+    ``side="beyond"``: from the sensor's origin to the contact (the touching whisker's base for
+    a whisker sweep, the laser's mount for a laser scan, else the head's origin).
     ``side="ahead"``: the direction the tip was moving when it stopped, from the last free
-    sample of its sweep to the contact (``step.extras["sweep_tips"]`` ``(W, S, 2)``, whose last
-    sample of a touching whisker is the contact); the cells behind were swept free. Falls back
-    to ``"beyond"`` where a log has no sweeps. A zero vector keeps the whole blob."""
+    sample of its sweep to the contact (:func:`tslam.sensors.whisker.contact_origins`); the
+    cells behind were swept free. Falls back to ``"beyond"`` where a step has no sweep. A zero
+    vector keeps the whole blob."""
     contacts = np.asarray(step.contacts, dtype=float).reshape(-1, 2)
     origin = np.zeros((n_contacts, 2))
-    hit = step.extras.get("contact")
-    tips = step.extras.get("sweep_tips")
-    if side == "ahead" and hit is not None and tips is not None:
-        tips = np.asarray(tips, dtype=float)[np.asarray(hit, dtype=bool)]
-        if len(tips) == n_contacts and tips.shape[1] >= 2:
-            origin = tips[:, -2]
-    elif hit is not None and context.array is not None:
-        bases = np.asarray(context.array.base, dtype=float)[np.asarray(hit, dtype=bool), :2]
-        if len(bases) == n_contacts:
-            origin = bases
-    elif "laser_pose" in step.extras:
-        origin = np.broadcast_to(np.asarray(step.extras["laser_pose"], float)[:2], (n_contacts, 2))
+    sweep = whisker_sweep(step)
+    if sweep is not None:
+        origin = whisker.contact_origins(sweep, n_contacts, side)
+    elif isinstance(step.observation, LaserScan):
+        origin = np.broadcast_to(np.asarray(step.observation.mount, float)[:2], (n_contacts, 2))
     d = contacts - origin
     norm = np.hypot(d[:, 0], d[:, 1])
     out = np.zeros_like(d)
@@ -760,7 +721,7 @@ class ParticleFilter:
         contacts, free = observations(step)
         if self.settings.contact_point == "deflection":
             contacts = contacts_from_deflection(
-                step, self.context, contacts, np.radians(self.settings.overshoot_deg)
+                step, contacts, np.radians(self.settings.overshoot_deg)
             )
         self._move(step)
         w = self._weigh(step, contacts, free)
@@ -831,8 +792,8 @@ class ParticleFilter:
         (default: the particles')."""
         s = self.settings
         poses = self.poses if poses is None else poses
-        pts, swept, pressed = shaft_points(step, self.context, s.shaft_fractions, s.pressed_deg)
-        hit = np.asarray(step.extras["contact"], dtype=bool)
+        pts, swept, pressed = shaft_points(step, s.shaft_fractions, s.pressed_deg)
+        hit = np.asarray(whisker_sweep(step).contact, dtype=bool)
         return clearance_log_likelihood(s, self.model, poses, pts, swept, hit, pressed)
 
     def _output(self, w: np.ndarray | None) -> np.ndarray:
@@ -869,7 +830,7 @@ class ParticleFilter:
             return
         directions = None
         if s.blob_side != "both" and len(contacts):
-            directions = contact_directions(step, self.context, len(contacts), s.blob_side)
+            directions = contact_directions(step, len(contacts), s.blob_side)
         reach = _reach(contacts, free, m)
         self.grids.fuse(
             self.poses, groups, contacts, free, m.free_delta, m.kernel, reach, self._trig,

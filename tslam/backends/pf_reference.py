@@ -24,6 +24,8 @@ import numpy as np
 from tslam.backends.base import GridMap, RunContext, Step
 from tslam.backends.particle_filter import Settings
 from tslam.errors import TslamError
+from tslam.sensors.laser import LaserScan
+from tslam.sensors.whisker import WhiskerSweep
 
 #: Stored log-odds units per nat (a cell holds round(100 logit(p))).
 UNITS = 100
@@ -193,19 +195,24 @@ def observations(step: Step) -> tuple[np.ndarray, np.ndarray]:
     return contacts, free
 
 
+def sweep_of(step: Step) -> WhiskerSweep | None:
+    """The step's whisker sweep (whisker logs), else None."""
+    return step.observation if isinstance(step.observation, WhiskerSweep) else None
+
+
 def points_per_arc(step: Step) -> int:
     """A whisker's swept arc is its sweep's samples (whisker logs); else each point alone."""
-    tips = step.extras.get("sweep_tips")
-    return 1 if tips is None else int(np.shape(tips)[-2])
+    sweep = sweep_of(step)
+    return 1 if sweep is None else int(np.shape(sweep.tips)[-2])
 
 
 def contacts_from_deflection(step: Step, context: RunContext, contacts, overshoot: float):
     """``contact_point=deflection``: each contact at ``r = l overshoot / deflection`` from its
     whisker's base along the base-to-tip line (at most the tip)."""
-    hit = step.extras.get("contact")
-    if step.deflection is None or hit is None or context.array is None or not len(contacts):
+    sweep = sweep_of(step)
+    if step.deflection is None or sweep is None or context.array is None or not len(contacts):
         return contacts
-    which = np.flatnonzero(np.asarray(hit, dtype=bool))
+    which = np.flatnonzero(np.asarray(sweep.contact, dtype=bool))
     deflection = np.asarray(step.deflection, dtype=float).reshape(-1)
     if len(which) != len(contacts) or len(deflection) != len(contacts):
         return contacts
@@ -227,8 +234,9 @@ def blob_directions(step: Step, context: RunContext, n_contacts: int, side: str)
     or from the tip's last free sweep sample (``ahead``) to the contact."""
     contacts = np.asarray(step.contacts, dtype=float).reshape(-1, 2)
     origin = np.zeros((n_contacts, 2))
-    hit = step.extras.get("contact")
-    tips = step.extras.get("sweep_tips")
+    sweep = sweep_of(step)
+    hit = None if sweep is None else sweep.contact
+    tips = None if sweep is None else sweep.tips
     if side == "ahead" and hit is not None and tips is not None:
         touching = np.asarray(tips, dtype=float)[np.asarray(hit, dtype=bool)]
         if len(touching) == n_contacts and touching.shape[1] >= 2:
@@ -237,8 +245,8 @@ def blob_directions(step: Step, context: RunContext, n_contacts: int, side: str)
         bases = np.asarray(context.array.base, dtype=float)[np.asarray(hit, dtype=bool), :2]
         if len(bases) == n_contacts:
             origin = bases
-    elif "laser_pose" in step.extras:
-        origin = np.tile(np.asarray(step.extras["laser_pose"], dtype=float)[:2], (n_contacts, 1))
+    elif isinstance(step.observation, LaserScan):
+        origin = np.tile(np.asarray(step.observation.mount, dtype=float)[:2], (n_contacts, 1))
     out = np.zeros((n_contacts, 2))
     for k in range(n_contacts):
         d = contacts[k] - origin[k]
@@ -306,8 +314,8 @@ def clearance_log_likelihood(model: ReferenceModel, s: Settings, pose, step: Ste
     values, res = model.clearance, model.clearance_resolution
     ox, oy = model.clearance_origin
     m_cells = values.shape[0]
-    tips = np.asarray(step.extras["sweep_tips"], dtype=float)
-    hit = np.asarray(step.extras["contact"], dtype=bool)
+    tips = np.asarray(sweep_of(step).tips, dtype=float)
+    hit = np.asarray(sweep_of(step).contact, dtype=bool)
     c, sn = np.cos(pose[2]), np.sin(pose[2])
 
     def distance(hx: float, hy: float) -> float:

@@ -14,9 +14,9 @@ correspondences (an empty scan, a new place) the odometry increment stands.
 
 :class:`ScanOdometry` is what a back-end uses: ``refine(step)`` returns the step with its
 ``odometry`` replaced by the refined increment and its ``odometry_sigma`` by ``sigma_m`` /
-``sigma_rad`` (the step's own sigma where the match failed). The scan is
-``step.extras["scan_points"]`` (robot frame, in beam order) where the source gives one, else the
-step's contacts. It keeps its own pose chain, so it is the same for every back-end.
+``sigma_rad`` (the step's own sigma where the match failed). The scan is the ``points`` of the
+step's :class:`~tslam.sensors.laser.LaserScan` (robot frame, in beam order) where it has one,
+else the step's contacts. It keeps its own pose chain, so it is the same for every back-end.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ import pydantic
 from tslam import geometry
 from tslam.backends.base import Step
 from tslam.matching.icp import IcpResult, Submap, gate_schedule, icp_to_submap
+from tslam.sensors.laser import LaserScan
 
 log = logging.getLogger(__name__)
 
@@ -192,7 +193,9 @@ class ScanOdometry:
     def refine(self, step: Step) -> Step:
         """The step with its odometry refined by its scan (see the module docstring)."""
         s = self.settings
-        raw = np.asarray(step.extras.get("scan_points", step.contacts), dtype=float).reshape(-1, 2)
+        scan = step.observation
+        raw = scan.points if isinstance(scan, LaserScan) else step.contacts
+        raw = np.asarray(raw, dtype=float).reshape(-1, 2)
         points = raw[thin(raw, s.point_spacing_m)] if len(raw) else raw
         self.n_steps += 1
         odometry = np.asarray(step.odometry, dtype=float)
