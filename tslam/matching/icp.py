@@ -29,7 +29,16 @@ from tslam import geometry
 from tslam.errors import TslamError
 from tslam.matching.field import Reference, as_points
 
-__all__ = ["IcpResult", "Submap", "gate_schedule", "icp", "icp_open3d", "icp_to_submap"]
+__all__ = [
+    "IcpResult",
+    "Submap",
+    "gate_schedule",
+    "icp",
+    "icp_open3d",
+    "icp_to_submap",
+    "nearest_pairs",
+    "pair_residuals",
+]
 
 
 @dataclass(frozen=True)
@@ -75,7 +84,7 @@ def icp(
     converged = starved = False
     iterations = 0
     for iterations in range(1, max_iterations + 1):  # noqa: B007 (reported after the loop)
-        q, nrm, ok, p_ok = _correspond(ref, pts, pose, max_distance)
+        q, nrm, ok, p_ok = nearest_pairs(ref, pts, pose, max_distance)
         if ok.sum() < 3:
             starved = True
             break
@@ -85,7 +94,7 @@ def icp(
             step = np.abs(np.r_[new[:2] - pose[:2], geometry.wrap_angle(new[2] - pose[2])])
             pose = new
         else:
-            r, jac = _residuals(pose, p_ok, q, nrm)
+            r, jac = pair_residuals(pose, p_ok, q, nrm)
             w = _huber_weights(r, huber)
             a = jac.T @ (w[:, None] * jac)
             b = jac.T @ (w * r)
@@ -99,9 +108,9 @@ def icp(
         if step[:2].max() < tolerance and step[2] < tolerance:
             converged = True
             break
-    q, nrm, ok, p_ok = _correspond(ref, pts, pose, max_distance)
+    q, nrm, ok, p_ok = nearest_pairs(ref, pts, pose, max_distance)
     if ok.sum() >= 1:
-        r, jac = _residuals(pose, p_ok, q, nrm)
+        r, jac = pair_residuals(pose, p_ok, q, nrm)
         rms = float(np.sqrt(np.mean(r**2)))
         hess = jac.T @ jac
     else:
@@ -109,14 +118,17 @@ def icp(
     return IcpResult(pose, iterations, converged, rms, int(ok.sum()), hess, not starved)
 
 
-def _correspond(ref, pts, pose, max_distance):
+def nearest_pairs(ref, pts, pose, max_distance):
+    """``(q, normals, ok, p)``: each source point of ``pts (N, 2)`` moved by ``pose`` and its
+    nearest reference point ``q`` (with its normal) within ``max_distance``; ``ok (N,)`` marks
+    the points that have one, ``p`` those points."""
     moved = geometry.transform_points(pose, pts)
     d, j = ref.tree.query(moved, distance_upper_bound=max_distance)
     ok = np.isfinite(d)
     return ref.points[j[ok]], ref.normals[j[ok]], ok, pts[ok]
 
 
-def _residuals(pose, p, q, nrm):
+def pair_residuals(pose, p, q, nrm):
     """Stacked residuals and Jacobians w.r.t. (x, y, theta): one row per point with a normal
     (point-to-line), two rows per point without (point-to-point)."""
     c, s = np.cos(pose[2]), np.sin(pose[2])

@@ -30,7 +30,7 @@ from tslam.matching.correlative import (
     sampled_information,
 )
 from tslam.matching.field import Reference, as_points
-from tslam.matching.icp import _correspond, _residuals, icp, icp_open3d
+from tslam.matching.icp import icp, icp_open3d, nearest_pairs, pair_residuals
 
 __all__ = ["IcpOptions", "InformationOptions", "MatchResult", "match", "match_information"]
 
@@ -239,13 +239,13 @@ def match_information(
     independent (one surface, one odometry error), so the Hessian is scaled to
     ``independent_points`` rows where given.
     """
-    q, nrm, ok, p_ok = _correspond(ref, pts, pose, max_distance)
+    q, nrm, ok, p_ok = nearest_pairs(ref, pts, pose, max_distance)
     h = np.zeros((3, 3))
     if ok.sum():
         has = np.any(nrm != 0, axis=1)
         if has.sum() >= 3:
             p_ok, q, nrm = p_ok[has], q[has], nrm[has]
-        _, jac = _residuals(pose, p_ok, q, nrm)
+        _, jac = pair_residuals(pose, p_ok, q, nrm)
         h = jac.T @ jac / point_sigma**2
         if independent_points is not None and len(jac) > independent_points:
             h *= independent_points / len(jac)
