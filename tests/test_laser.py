@@ -15,7 +15,7 @@ from tslam.backends.base import Step
 from tslam.errors import FormatError
 from tslam.logs import carmen, relations
 from tslam.matching import scan_odometry
-from tslam.matching.icp import Submap, _nearest
+from tslam.matching.icp import Submap, _nearest, gate_schedule, icp_to_submap
 from tslam.metrics import relation_errors
 from tslam.robot.arena import Arena
 
@@ -253,6 +253,39 @@ def test_refine_replaces_odometry_and_sigma_and_falls_back_without_points():
     empty = so.refine(Step(2, 0.2, np.array([0.05, 0.0, 0.0]), sigma))
     np.testing.assert_allclose(empty.odometry, [0.05, 0.0, 0.0])
     np.testing.assert_allclose(empty.odometry_sigma, sigma)
+
+
+def test_icp_to_submap_without_enough_pairs_keeps_its_guess():
+    walls = np.stack([np.linspace(-2, 2, 81), np.ones(81)], -1)
+    sub = Submap(walls, np.tile([0.0, 1.0], (81, 1)), cell_m=0.1, voxel_m=0.0)
+    gates = gate_schedule(0.5, 0.1, 4, 12)
+    np.testing.assert_allclose(gates[:4], [0.5, 0.5 * 0.2 ** (1 / 3), 0.5 * 0.2 ** (2 / 3), 0.1])
+    assert len(gates) == 12 and np.all(gates[4:] == 0.1)
+    guess = np.array([0.3, 0.2, 0.1])
+    far = walls[:10] + [0.0, 5.0]  # nothing within any gate
+    res = icp_to_submap(sub, far, guess, np.full(3, 0.1), gates, 0.03, 0.03, 5)
+    assert not res.ok and not res.converged and res.n_inliers == 0
+    np.testing.assert_array_equal(res.pose, guess)
+    near = icp_to_submap(
+        sub, walls[::2] - [0.0, 0.02], np.zeros(3), np.full(3, 1.0), gates, 0.03, 0.03, 5
+    )
+    assert near.ok and near.converged and abs(near.pose[1] - 0.02) < 1e-3
+
+
+def test_scan_matching_back_end_is_built_in_and_chains_the_refined_increments(synthetic):
+    """``scan-matching`` through the run pipeline: the poses are the scan odometry's refined
+    increments composed from the start, the same as chaining :class:`ScanOdometry` by hand."""
+    from tslam import catalog, run
+
+    assert "scan-matching" in {row["name"] for row in catalog.methods()}
+    log_path, _ = synthetic
+    result = run.run(str(log_path), "scan-matching", max_steps=60)
+    src = sources.laser_source(carmen.read_carmen(log_path), "loop", max_steps=60)
+    so = scan_odometry.ScanOdometry(**src.context.meta["scan_odometry"])
+    inc = np.array([so.refine(step).odometry for step in src.steps()])
+    by_hand = odometry.dead_reckoning(np.asarray(src.context.initial_pose, float), inc)
+    np.testing.assert_allclose(result.poses, by_hand, atol=1e-12)
+    assert result.diagnostics["scan_odometry_refined"] == so.n_refined > 50
 
 
 def test_scan_odometry_beats_the_odometry_on_the_synthetic_log(synthetic):

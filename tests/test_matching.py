@@ -222,3 +222,28 @@ def test_observed_region_branch_and_bound_equals_exhaustive_search():
     assert found.score == pytest.approx(best, abs=1e-9)
     np.testing.assert_allclose(found.pose, arg, atol=1e-9)
     assert found.n_evaluated < found.n_total
+
+
+def test_option_groups_are_frozen_and_keep_the_old_keyword_defaults():
+    """match()'s three groups replace its keywords; their defaults are the keywords' old ones
+    (the touch front-end and the benchmarks rely on them)."""
+    import dataclasses
+
+    search, icp_options, information = (
+        sm.SearchOptions(), sm.IcpOptions(), sm.InformationOptions()
+    )  # fmt: skip
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        search.search_xy = 1.0
+    assert (search.search_xy, search.search_theta, search.theta_step, search.levels) == (
+        0.2, 0.3, None, 4,
+    )  # fmt: skip
+    assert (search.free_weight, search.distinct_xy, search.distinct_theta) == (0.5, 0.05, 0.1)
+    assert (search.region, search.min_observed) == ("all", 0.5)
+    assert (icp_options.method, icp_options.max_distance, icp_options.iterations) == (
+        "point-to-line", 0.04, 20,
+    )  # fmt: skip
+    assert (information.method, information.point_sigma, information.sample_step) == (
+        "hessian", 0.02, 2,
+    )  # fmt: skip
+    assert information.min_sigma == (0.005,) * 3 and information.max_sigma == (1.0,) * 3
+    assert information.independent_points is None
