@@ -17,6 +17,9 @@ suite:
   evaluation_seeds: [101, 102, 103, 104, 105, 106, 107, 108, 109, 110]
   run: evaluation
 methods: [dead-reckoning, pf, graph]
+settings:
+  # a map over the whole building (9 m x 8 m); the other worlds fit in it as in the default 4 m
+  pf: {extent_m: 10.0}
 grid:
   noise_level: [1.0]
 realisations: 3
