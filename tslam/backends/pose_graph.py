@@ -190,6 +190,12 @@ class Settings(pydantic.BaseModel):
         description="a verified loop waits for another it agrees with (pairwise), or is added",
     )
     consistency_window: int = pydantic.Field(20, ge=1, description="keyframes a loop waits")
+    ambiguous_loops: Literal["refuse", "group"] = pydantic.Field(
+        "refuse",
+        description="a match whose distinct runner-up nearly ties it: refused, or (group) held "
+        "until a loop of another keyframe agrees with its best peak and no other pairing of "
+        "the two matches' peaks agrees",
+    )
     consistency_chi2: float = pydantic.Field(
         _CHI2_3_99, gt=0, description="pairwise cycle gate (3 dof)"
     )
@@ -259,13 +265,14 @@ class Loop:
     score: float
     overlap: float
     ambiguity: float
-    status: str = "pending"  # pending | added | rejected
+    status: str = "pending"  # pending | ambiguous (held, see _admit) | added | rejected
     reason: str = ""
     keyframe: int = 0  # keyframe count when found
     factor: int = -1
     smoother_weight: float | None = None  # GNC's final weight in the batch, where used
     guess: np.ndarray | None = None  # (3,) the estimate of z when matched
     sigmas: np.ndarray | None = None  # (3,) the match's marginal sigmas
+    alternative: np.ndarray | None = None  # (3,) the runner-up peak's z, where it nearly ties
 
 
 @dataclass
@@ -580,6 +587,12 @@ class PoseGraph:
             # A ridge is only trusted where the window holds the truth: else where on the
             # ridge it lies is unknown (a circular wall matches itself at any turn).
             loop.status, loop.reason = "rejected", "ambiguity"
+            if (
+                s.ambiguous_loops == "group"
+                and np.all(np.isfinite(r.second_pose))
+                and chi2 <= s.innovation_chi2
+            ):
+                loop.status, loop.alternative = "ambiguous", np.asarray(r.second_pose, float)
         elif chi2 > s.innovation_chi2:
             loop.status, loop.reason = "rejected", "innovation"
         return loop
@@ -589,35 +602,58 @@ class PoseGraph:
 
     # ------------------------------------------------------------------ robustness
     def _admit(self, loop: Loop) -> bool:
-        """Add a verified loop now (no consistency check) or once another agrees with it."""
-        if loop.status != "pending":
+        """Add a verified loop now (no consistency check) or once another agrees with it; an
+        ambiguous one only once another keyframe's loop agrees with its best peak alone."""
+        if loop.status not in ("pending", "ambiguous"):
             return False
-        if self.s.consistency == "none":
+        if self.s.consistency == "none" and loop.status == "pending":
             self._add(loop)
             return True
         partners = [
             other
             for other in self._loops
             if other is not loop
-            and other.status in ("pending", "added")
+            and other.status in ("pending", "ambiguous", "added")
             and loop.keyframe - other.keyframe <= self.s.consistency_window
-            and self._consistent(loop, other)
+            and self._agree(loop, other)
         ]
         if not partners:
             return False
         self._add(loop)
         for other in partners:
-            if other.status == "pending":
+            if other.status in ("pending", "ambiguous"):
                 self._add(other)
         return True
 
-    def _consistent(self, a: Loop, b: Loop) -> bool:
-        """Pairwise cycle test (module doc): identity within ``consistency_chi2``."""
+    def _agree(self, a: Loop, b: Loop) -> bool:
+        """``a`` and ``b`` pass the cycle test; where either is ambiguous, they come from two
+        source submaps and theirs is the only pairing of the two matches' peaks that passes
+        (look-alike places agree one period off as well, and are then refused)."""
+        if not self._consistent(a, b):
+            return False
+        if a.alternative is None and b.alternative is None:
+            return True
+        if a.k == b.k:
+            return False
+        peaks_a = [a.z] if a.alternative is None else [a.z, a.alternative]
+        peaks_b = [b.z] if b.alternative is None else [b.z, b.alternative]
+        return not any(
+            self._consistent(a, b, za, zb)
+            for ia, za in enumerate(peaks_a)
+            for ib, zb in enumerate(peaks_b)
+            if ia or ib
+        )
+
+    def _consistent(self, a: Loop, b: Loop, za=None, zb=None) -> bool:
+        """Pairwise cycle test (module doc): identity within ``consistency_chi2``; ``za``,
+        ``zb`` replace the loops' measurements (another peak of the same match)."""
+        za = a.z if za is None else za
+        zb = b.z if zb is None else zb
         xa_j, xa_k, xb_j, xb_k = self._estimates(np.array([a.j, a.k, b.j, b.k]))
         kk = geometry.ominus(xb_k, xa_k)
         jj = geometry.ominus(xa_j, xb_j)
         cycle = geometry.compose(
-            geometry.compose(geometry.compose(a.z, kk), geometry.inverse(b.z)), jj
+            geometry.compose(geometry.compose(za, kk), geometry.inverse(zb)), jj
         )
         sig = self._mean_sigma()
         steps = abs(a.k - b.k) + abs(a.j - b.j)
@@ -638,6 +674,8 @@ class PoseGraph:
     def _add(self, loop: Loop) -> None:
         robust = None if self.s.robust_kernel == "none" else self.s.robust_kernel
         loop.factor = self._add_loop_factor(self.opt, loop, robust)
+        if loop.status == "ambiguous":
+            loop.reason = "agreed"  # an ambiguous match another keyframe's loop singled out
         loop.status = "added"
 
     def _add_loop_factor(self, opt, loop: Loop, robust) -> int:
@@ -654,8 +692,12 @@ class PoseGraph:
     def _expire(self) -> None:
         now = len(self._keyframes)
         for loop in self._loops:
-            if loop.status == "pending" and now - loop.keyframe > self.s.consistency_window:
+            if now - loop.keyframe <= self.s.consistency_window:
+                continue
+            if loop.status == "pending":
                 loop.status, loop.reason = "rejected", "inconsistent"
+            elif loop.status == "ambiguous":
+                loop.status, loop.reason = "rejected", "ambiguity"
 
     # ------------------------------------------------------------------ outputs
     def covariance(self) -> np.ndarray:
@@ -818,6 +860,9 @@ class PoseGraph:
                 "smoother_weight": lp.smoother_weight,
                 "guess": None if lp.guess is None else np.asarray(lp.guess).tolist(),
                 "sigmas": None if lp.sigmas is None else np.asarray(lp.sigmas).tolist(),
+                "alternative": None
+                if lp.alternative is None
+                else np.asarray(lp.alternative).tolist(),
             }
             for lp in self._loops
         ]
@@ -832,6 +877,7 @@ class PoseGraph:
             "loops_added": status.count("added"),
             "loops_rejected": status.count("rejected"),
             "loops_pending": status.count("pending"),
+            "loops_ambiguous": status.count("ambiguous"),
             "rejected_by": {r: reasons.count(r) for r in sorted(set(reasons))},
             "match_time_s": t.match_s,
             "isam_time_s": t.isam_s,
