@@ -75,7 +75,7 @@ def test_the_particle_filter_maps_and_localises_with_the_new_sensor(log):
     dr = run.run(src, "dead-reckoning").metrics["E_m"]
     pf = run.run(src, "pf", seed=0)
     assert pf.settings["free_weight"] == 1.0  # the sensor's own defaults reached the back-end
-    # Measured: 0.069 m against 0.36 m for dead reckoning (seeds 0-2 alike).
+    # Measured: 0.080 m against 0.36 m for dead reckoning (seeds 1, 2: 0.069 m).
     assert dr > 0.3 and pf.metrics["E_m"] < 0.1
 
 

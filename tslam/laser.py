@@ -13,7 +13,8 @@ scan gives
 
 Decimation keeps a run fast: contacts come from every ``beam_stride``-th beam, free points from
 every ``free_beam_stride``-th beam. The scan matcher (:mod:`tslam.matching.scan_odometry`) sees
-every ``match_beam_stride``-th beam's end (``Step.extras["scan_points"]``, robot frame).
+every ``match_beam_stride``-th beam's end (the ``points`` of each step's
+:class:`~tslam.sensors.laser.LaserScan`, robot frame).
 
 Settings for laser logs live in a packaged YAML file, ``tslam/data/config/laser.yaml`` (sections
 ``front_end``, ``scan_odometry`` and one per back-end, ``backends``); :func:`load_config` reads
