@@ -4,9 +4,9 @@
     .venv/bin/python benchmarks/plot_localisation_error.py --seed 2
 
 Runs the ``pf`` back-end in localisation mode (lambda = 1) on the default log three times: with
-the selected settings at the brief's N_P = 100 (``bench_pf_accuracy.SELECTED["localisation"]``),
-and with the shaft model and the weighted-mean output (``SELECTED["localisation_shaft"]``) at
-N_P = 100 and 1000 (docs/particle_filter.md, "Session 6" and "Session 7"). Each whisk is
+the tempered settings at the brief's N_P = 100 (preset ``localisation-tempered``), and with the
+shaft model and the weighted-mean output (preset ``localisation-shaft``) at N_P = 100 and 1000
+(docs/experiments.md, 2026-12-13, "Session 6" and "Session 7"). Each whisk is
 labelled by what its contacts touch (placed by ground truth; each contact goes to the nearest
 surface, and the whisk to the majority): the circular wall, a polygon (the boxes, the
 triangle), a cylinder, or nothing. The figure is the unaligned position error of each run
@@ -64,9 +64,6 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from bench_pf_accuracy import SELECTED
-
     from tslam import metrics, sources
     from tslam.report import write_json
     from tslam.run import run
@@ -74,24 +71,25 @@ def main(argv=None) -> int:
     src = sources.open_source(LOG, 1.0)
     truth = src.ground_truth
     labels = touch_labels(list(src.steps()), truth, src.context.arena)
-    runs = {
-        "selected, N_P = 100": {"n_particles": 100, **SELECTED["localisation"]},
-        "shaft model, mean, N_P = 100": {"n_particles": 100, **SELECTED["localisation_shaft"]},
-        "shaft model, mean, N_P = 1000": {"n_particles": 1000, **SELECTED["localisation_shaft"]},
+    runs = {  # name: (preset, n_particles)
+        "selected, N_P = 100": ("localisation-tempered", 100),
+        "shaft model, mean, N_P = 100": ("localisation-shaft", 100),
+        "shaft model, mean, N_P = 1000": ("localisation-shaft", 1000),
     }
     result = {"log": LOG, "seed": a.seed, "labels": {}, "runs": {}}
     for lab_i, lab in enumerate(LABELS):
         result["labels"][lab] = int(np.sum(labels == lab_i))
     errors, covs, nees_out = {}, {}, {}
-    for name, settings in runs.items():
-        res = run(LOG, "pf", {"mode": "localisation", **settings}, 1.0, seed=a.seed)
+    for name, (preset, n_particles) in runs.items():
+        res = run(LOG, "pf", {"n_particles": n_particles}, 1.0, seed=a.seed, preset=preset)
         err = np.hypot(*(res.poses[:, :2] - truth[:, :2]).T)
         errors[name] = err
         covs[name] = res.covariances
         nees_out[name] = metrics.nees(res.poses, res.covariances, truth) > metrics.NEES_999
         over = np.flatnonzero(err > 0.3)
         result["runs"][name] = {
-            "settings": settings,
+            "preset": preset,
+            "n_particles": n_particles,
             "E_m": res.metrics["E_m"],
             "median_error_by_label_m": {
                 lab: float(np.median(err[labels == i])) for i, lab in enumerate(LABELS)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -82,20 +81,44 @@ def test_unknown_preset_or_method_is_a_usage_error_naming_the_choices():
         presets.load("localisation-shaft").settings_for("graph")
 
 
-def test_the_benchmark_reads_its_selection_from_the_presets():
-    spec = importlib.util.spec_from_file_location(
-        "bench_pf_accuracy", ROOT / "benchmarks" / "bench_pf_accuracy.py"
-    )
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    assert bench.SELECTED["localisation"] == {"likelihood_gain": 0.2, "resample": "neff"}
-    assert bench.SELECTED["localisation_shaft"] == SHAFT
-    assert bench.SELECTED["localisation_shaft_k5"] == {**SHAFT, "proposal_samples": 5}
-    assert bench.SELECTED["localisation_shaft_regularised"] == {
-        **SHAFT,
-        "regularise_bandwidth": 0.2,
-    }
-    assert bench.FREE_SCORED == {"free_weight": 1.0}
+@pytest.mark.parametrize(
+    "name, mode, n_particles, want",
+    [
+        (
+            "pf_localisation",
+            "localisation",
+            100,
+            {"likelihood_gain": 1.0, "resample": "every-step"},
+        ),
+        (
+            "pf_localisation_tempered",
+            "localisation",
+            100,
+            {"likelihood_gain": 0.2, "resample": "neff"},
+        ),
+        ("pf_localisation_shaft", "localisation", 100, SHAFT),
+        ("pf_localisation_shaft_k5", "localisation", 100, {**SHAFT, "proposal_samples": 5}),
+        (
+            "pf_localisation_shaft_regularised",
+            "localisation",
+            100,
+            {**SHAFT, "regularise_bandwidth": 0.2},
+        ),
+        ("pf_slam", "slam", 468, {"free_weight": None}),
+        ("pf_slam_free_scored", "slam", 468, {"free_weight": 1.0}),
+        ("pf_mapping", "mapping", 100, {}),
+    ],
+)
+def test_the_accuracy_sweeps_run_the_selected_settings(name, mode, n_particles, want):
+    spec = sweep.load_spec_file(ROOT / "benchmarks" / "sweeps" / f"{name}.yaml")
+    tasks = sweep.expand(spec, check_logs=False)
+    assert {t.log for t in tasks} == {"shrewbot-arena"}
+    effective = validate_settings("pf", resolve_backend("pf"), tasks[0].settings)
+    assert effective["mode"] == mode and effective["n_particles"] == n_particles
+    for key, value in want.items():
+        assert effective[key] == value, key
+    assert all(t.settings == tasks[0].settings for t in tasks)
+    assert sorted(t.seed for t in tasks) == list(range(len(tasks)))  # filter seeds 0, 1, ...
 
 
 def test_a_run_with_a_preset_uses_and_records_it_and_explicit_settings_win(short_log, tmp_path):

@@ -4,8 +4,7 @@ description: >-
 provenance: >-
   Chosen on the tuning logs @7-@16 (28 and 23 of 80 runs over 0.3 m against 34 for
   localisation-shaft); on the default log afterwards worse: E 57 mm, 5 of 10 over 0.3 m
-  (docs/particle_filter.md, session 9; benchmarks/bench_pf_accuracy.py, condition
-  localisation_shaft_regularised). An option measured beside the selection, not the selection.
+  (docs/experiments.md, 2026-12-13, session 9; benchmarks/sweeps/pf_localisation_shaft_regularised.yaml). An option measured beside the selection, not the selection.
 extends: localisation-shaft
 methods:
   pf:

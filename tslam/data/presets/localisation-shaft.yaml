@@ -4,9 +4,8 @@ description: >-
   pose as output, N_P = 100.
 provenance: >-
   Chosen on the tuning logs shrewbot-arena@7 and @8 (8 filter seeds each), never on the default
-  log (docs/particle_filter.md, sessions 6 and 7). Measured on the default log at lambda = 1,
-  filter seeds 0-9: E 36.7 mm, excursions over 0.3 m in 3 of 10 (benchmarks/bench_pf_accuracy.py,
-  condition localisation_shaft); over 20 seeds 11 of 20 (benchmarks/bench_pf_particles.py).
+  log (docs/experiments.md, 2026-12-13, sessions 6 and 7). Measured on the default log at lambda = 1,
+  filter seeds 0-9: E 36.7 mm, excursions over 0.3 m in 3 of 10 (benchmarks/sweeps/pf_localisation_shaft.yaml); over 20 seeds 11 of 20 (benchmarks/sweeps/pf_particles.yaml).
 methods:
   pf:
     mode: localisation

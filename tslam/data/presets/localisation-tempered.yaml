@@ -3,9 +3,8 @@ description: >-
   0.2 and resampling on low N_eff.
 provenance: >-
   Chosen on two other simulated logs (shrewbot-arena@7 and @8, 5 filter seeds each), never on
-  the default log (docs/particle_filter.md, "Selected settings"). Measured on the default log,
-  filter seeds 0-9: E 54 mm, excursions over 0.3 m in 8 of 10 (benchmarks/bench_pf_accuracy.py,
-  condition localisation_selected).
+  the default log (docs/experiments.md, 2026-12-13). Measured on the default log,
+  filter seeds 0-9: E 54 mm, excursions over 0.3 m in 8 of 10 (benchmarks/sweeps/pf_localisation_tempered.yaml).
 methods:
   pf:
     mode: localisation

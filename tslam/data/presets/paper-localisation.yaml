@@ -4,7 +4,7 @@ description: >-
 provenance: >-
   Pearson et al., ICRA 2013, section III (pf's defaults are the paper's settings). Measured on
   the default log at lambda = 1 over filter seeds 0-9: E 422 mm, track lost in 10 of 10
-  (benchmarks/bench_pf_accuracy.py, condition localisation).
+  (benchmarks/sweeps/pf_localisation.yaml).
 methods:
   pf:
     mode: localisation

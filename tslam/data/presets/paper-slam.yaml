@@ -4,7 +4,7 @@ description: >-
 provenance: >-
   Pearson et al., ICRA 2013, section III. Measured on the default log at lambda = 1 over filter
   seeds 0-9: Omega median 0.50, Omega and zeta(30 min) both below 1 in 9 of 10
-  (benchmarks/bench_pf_accuracy.py, condition slam).
+  (benchmarks/sweeps/pf_slam.yaml).
 methods:
   pf:
     mode: slam
