@@ -28,8 +28,8 @@ def free_term_table(free_sigma: float, free_floor: float) -> tuple[np.ndarray, f
     linearly (:func:`free_term`; error under 1e-6 nats for floors of 0.001 and more, 8e-8
     at 0.1: a test), beyond them it takes the end values (there ``Phi`` is 1, or under
     1e-17: the end value is ``log(free_floor)`` to 1e-14 relative at a floor of 0.001). It
-    replaces an ``erfc`` and a ``log`` per shaft point, three quarters of the model's time. ``free_floor = 0`` has no
-    lower limit: an empty table, and the exact ``log Phi`` is used."""
+    replaces an ``erfc`` and a ``log`` per shaft point, three quarters of the model's time.
+    ``free_floor = 0`` has no lower limit: an empty table, and the exact ``log Phi`` is used."""
     if free_floor <= 0:
         return np.zeros(0), 0.0, 1.0
     from scipy.special import ndtr

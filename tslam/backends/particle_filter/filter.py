@@ -36,7 +36,8 @@ log = logging.getLogger(__name__)
 
 
 class ParticleFilter:
-    """The ``pf`` back-end. See the module docstring for the maths and :class:`Settings`."""
+    """The ``pf`` back-end: :mod:`tslam.backends.particle_filter` gives the maths, :class:`Settings`
+    the settings."""
 
     Settings = Settings
 
@@ -79,7 +80,7 @@ class ParticleFilter:
         self._history: list[tuple[np.ndarray, np.ndarray | None]] = []
 
     def step(self, step: Step) -> np.ndarray:
-        """One whisk: motion -> weight -> output -> resample -> fuse (module docstring)."""
+        """One whisk: motion -> weight -> output -> resample -> fuse (the package docstring)."""
         if self._scan_odometry is not None:
             step = self._scan_odometry.refine(step)
         contacts, free = observations(step)

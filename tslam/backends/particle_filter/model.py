@@ -40,7 +40,7 @@ class Model:
 
 
 def map_centre(setting, context: RunContext) -> np.ndarray:
-    """The map's centre (world metres) for the ``map_centre`` setting (see the module doc)."""
+    """The map's centre (world metres) for the ``map_centre`` setting (the package docstring)."""
     if isinstance(setting, tuple | list):
         return np.asarray(setting, dtype=float)
     if setting == "initial-pose" or (setting == "auto" and context.arena is None):
