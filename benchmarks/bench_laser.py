@@ -164,6 +164,8 @@ def loop_figures(result) -> dict:
     return {
         "loops_tried": d.get("n_matches", len(d["loops"])),
         "loops_added": d.get("loops_added", 0),
+        # ambiguous matches added because another keyframe's loop singled out their best peak
+        "loops_agreed": sum(lp["reason"] == "agreed" for lp in d["loops"]),
         "loops_rejected": d.get("loops_rejected", 0),
         "loops_rejected_by": d.get("rejected_by", {}),
         "loop_residual_median_m": float(np.median(res_t)) if res_t else float("nan"),
@@ -227,7 +229,9 @@ def table(summary: dict) -> str:
     for method, r in summary["methods"].items():
         if "loops_rejected_by" in r and r["loops_rejected_by"]:
             why = ", ".join(f"{k} {v}" for k, v in sorted(r["loops_rejected_by"].items()))
-            lines += ["", f"{method}: loops rejected by {why}."]
+            agreed = r.get("loops_agreed", 0)
+            held = f" ({agreed} of the added were ambiguous and agreed)" if agreed else ""
+            lines += ["", f"{method}: loops rejected by {why}{held}."]
     for method, r in summary["methods"].items():
         if len(r.get("seeds", [])) > 1:
             each = ", ".join(

@@ -4,7 +4,9 @@ ray-cast in it, odometry that drifts, written as a CARMEN log.
 The corridor's centre line is a square of ``side`` metres (40 m round by default); the corridor
 is 2 m wide, and door recesses (0.9 m wide, 0.4 m deep) in its walls make places tell apart.
 ``look_alike`` replaces the recesses of the first corridor by a run of evenly spaced ones on
-both walls: a stretch where every 1.8 m looks the same.
+both walls: a stretch where every 1.8 m looks the same. :func:`irregular_building_log` is a
+larger loop (30 m a side) with doors at random, 2-7 m apart: at a laser's 8 m the corridors
+look nearly alike, and every match on the way back has a runner-up that nearly ties.
 """
 
 from __future__ import annotations
@@ -48,10 +50,11 @@ def _outline(half: float, side: float, notches, sign: int) -> list[list[float]]:
     return out
 
 
-def building(side: float = 10.0, look_alike: bool = False) -> Arena:
-    """The corridor loop as an arena: the outer wall (free inside) and the inner block."""
+def building(side: float = 10.0, look_alike: bool = False, door_list=None) -> Arena:
+    """The corridor loop as an arena: the outer wall (free inside) and the inner block;
+    ``door_list`` replaces the recesses (``(corridor, distance along it, wall)``)."""
     h = side / 2
-    ds = doors(side, look_alike)
+    ds = doors(side, look_alike) if door_list is None else door_list
     # distance s along corridor k from its corner corresponds, on a wall square of half-size
     # h +- 1, to s + 1 (outer: its corner is 1 m further back) or s - 1 (inner)
     outer = _outline(h + 1, side, [(k, s + 1.0) for k, s, w in ds if w == 1], +1)
@@ -148,3 +151,27 @@ def corridor_log(folder: Path, look_alike: bool = False, side: float = 10.0):
     odom = drifting_odometry(truth, heading_per_m=0.0088, scale=0.02)
     name = "look-alike" if look_alike else "building"
     return write_carmen(folder, building(side, look_alike), truth, odom, name=name)
+
+
+def random_doors(side: float, seed: int) -> list[tuple[int, float, int]]:
+    """Recesses 2-7 m apart at random along each corridor, on a random wall."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(4):
+        s = 1.0
+        while True:
+            s += rng.uniform(2.0, 7.0)
+            if s > side - 1.0:
+                break
+            out.append((k, float(s), int(rng.choice([1, -1]))))
+    return out
+
+
+def irregular_building_log(folder: Path, side: float = 30.0, seed: int = 2):
+    """1.15 laps of a ``side`` m corridor loop with :func:`random_doors`, 10 cm a scan,
+    odometry drifting by about 0.09 rad a lap (as :func:`corridor_log`'s per corridor metre
+    scaled to the longer loop)."""
+    truth = loop_path(side, 0.1, 1.15)
+    odom = drifting_odometry(truth, heading_per_m=0.0088 * 40 / (4 * side), scale=0.02, seed=seed)
+    arena = building(side, door_list=random_doors(side, seed))
+    return write_carmen(folder, arena, truth, odom, name="irregular")

@@ -1,6 +1,7 @@
 """Loop closure on laser logs with known answers: a synthetic building (a 40 m square corridor
-loop) whose odometry is about 2 m and 15 degrees off by the time the robot is back, and the
-same building with a look-alike corridor (tests/synthetic_building.py)."""
+loop) whose odometry is about 2 m and 15 degrees off by the time the robot is back, the same
+building with a look-alike corridor, and a 120 m loop whose corridors nearly look alike
+(tests/synthetic_building.py)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from synthetic_building import corridor_log
+from synthetic_building import corridor_log, irregular_building_log
 
 from tslam import geometry, laser, sources
 from tslam.backends.pose_graph import PoseGraph
@@ -63,6 +64,13 @@ def look_alike(tmp_path_factory):
     return log_path, rel_path, np.load(folder / "look-alike_truth.npy")
 
 
+@pytest.fixture(scope="module")
+def irregular(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("irregular")
+    log_path, rel_path = irregular_building_log(folder)
+    return log_path, rel_path, np.load(folder / "irregular_truth.npy")
+
+
 def test_the_synthetic_odometry_drifts_two_metres_and_fifteen_degrees(building):
     log_path, _, truth = building
     odom = carmen.read_carmen(log_path).odom_pose
@@ -85,18 +93,19 @@ def test_graph_closes_the_corridor_loop_within_five_centimetres(building):
 def test_the_search_window_follows_the_uncertainty_of_raw_odometry(building):
     """On raw odometry (no scan matching) the robot comes back 2 m and 15 degrees off: a
     window sized from the estimate's covariance finds the loop, the old one clipped at 0.6 m
-    and 0.2 rad cannot."""
+    and 0.2 rad cannot. Scored over the whole source (``match_region="all"``): over only what
+    the reference observed, a corridor's runner-up one slide along nearly ties the best, and
+    raw odometry (5 cm a step) is too loose for another loop to single the best out."""
     truth = building[2]
     dead_reckoning = carmen.read_carmen(building[0]).odom_pose
     lap = 0.75 * len(truth) / 1.25
-    wide, poses = run_graph(*building[:2], odometry_source="odometry")
+    raw = {"odometry_source": "odometry", "match_region": "all", "ambiguous_loops": "refuse"}
+    wide, poses = run_graph(*building[:2], **raw)
     loops = loop_errors(wide, truth)
     assert np.any(loops[:, 0] > lap)
     assert np.all(loops[:, 1] < 0.05) and np.all(loops[:, 2] < 0.02)
     assert position_errors(poses, truth).max() < 0.3 * position_errors(dead_reckoning, truth).max()
-    clipped, _ = run_graph(
-        *building[:2], odometry_source="odometry", search_xy_max_m=0.6, search_theta_max=0.2
-    )
+    clipped, _ = run_graph(*building[:2], **raw, search_xy_max_m=0.6, search_theta_max=0.2)
     assert not np.any(loop_errors(clipped, truth)[:, 0] > lap)
 
 
@@ -115,3 +124,22 @@ def test_a_look_alike_corridor_gives_no_false_loop(look_alike, odometry_source):
         true_z = [geometry.ominus(truth[lp.k], truth[lp.j]) for lp in refused]
         wrong = [np.hypot(*(lp.z[:2] - z[:2])) > 1.0 for lp, z in zip(refused, true_z, strict=True)]
         assert any(wrong), "the look-alike peaks were never tried"
+
+
+def test_a_loop_whose_matches_all_nearly_tie_is_closed_where_they_agree(irregular):
+    """Doors at random along a 30 m square: on the way back every match's runner-up nearly
+    ties its best, so refusing every ambiguous match closes nothing. Held until another
+    keyframe's loop agrees with its best peak and with no other pairing of peaks (the
+    packaged rule), the true ones are added, each within 5 cm, and the path straightens."""
+    log_path, rel_path, truth = irregular
+    lap = 0.75 * len(truth) / 1.15
+    refused, refused_poses = run_graph(log_path, rel_path, ambiguous_loops="refuse")
+    assert not [lp for lp in refused.loops() if lp.status == "added"]
+    assert sum(lp.reason == "ambiguity" for lp in refused.loops()) >= 3
+    grouped, poses = run_graph(log_path, rel_path)
+    loops = loop_errors(grouped, truth)
+    assert len(loops) >= 3 and np.any(loops[:, 0] > lap)
+    assert np.all(loops[:, 1] < 0.05) and np.all(loops[:, 2] < 0.01)
+    assert {lp.reason for lp in grouped.loops() if lp.status == "added"} >= {"agreed"}
+    before = position_errors(refused_poses, truth).max()
+    assert position_errors(poses, truth).max() < 0.5 * before
