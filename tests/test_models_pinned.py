@@ -310,3 +310,76 @@ def test_a_false_loop_inside_the_gate_waits_for_a_consistent_partner(monkeypatch
     assert diag["loops"][0]["status"] == "pending"
     assert diag["loops_added"] == 0
     np.testing.assert_allclose(smoothed, dead, atol=1e-6)
+
+
+# ------------------------------------------------- the verification gates at their thresholds
+def _matcher_reporting(score=1.0, overlap=1.0, ambiguity=0.0, runner_up=(1.0, 0.0, 0.0)):
+    """A stand-in matcher that returns the estimate's guess itself (innovation 0) with the
+    given score, overlap and ambiguity, its runner-up peak ``runner_up`` away from the best
+    (x, y, theta; NaN: no runner-up), covariance diag(0.05^2, 0.05^2, 0.03^2)."""
+    cov = np.diag([0.05**2, 0.05**2, 0.03**2])
+
+    def match(ref, contacts, guess, **kwargs):
+        pose = np.asarray(guess, dtype=float).copy()
+        second = pose + np.asarray(runner_up, dtype=float)
+        return MatchResult(
+            pose, score, overlap, ambiguity, np.linalg.inv(cov), cov, pose, score, second,
+            0.0, 1, 25, 1,
+        )  # fmt: skip
+
+    return match
+
+
+def _gated(monkeypatch, match, **settings):
+    """The one loop (0, 40) of the out-and-back run, judged with ``match`` and no
+    consistency wait: its status and reason."""
+    monkeypatch.setattr(pose_graph.sm, "match", match)
+    steps = _out_and_back()
+    ctx = RunContext("whisker", np.zeros(3), len(steps), 1.0, SIGMA)
+    be, _ = make_backend(
+        "graph", {"loop_min_gap": 40, "consistency": "none", **settings}, ctx,
+        np.random.default_rng(0),
+    )  # fmt: skip
+    for st in steps:
+        be.step(st)
+    loops = be.diagnostics()["loops"]
+    assert [(lp["j"], lp["k"]) for lp in loops] == [(0, 40)]
+    return loops[0]["status"], loops[0]["reason"]
+
+
+@pytest.mark.parametrize(
+    ("report", "settings", "verdict"),
+    [
+        # a score at min_score passes (the gate refuses only below it), just under it fails
+        ({"score": 0.5}, {"min_score": 0.5}, ("added", "")),
+        ({"score": 0.49}, {"min_score": 0.5}, ("rejected", "score")),
+        # the same for the overlap
+        ({"overlap": 0.6}, {"min_overlap": 0.6}, ("added", "")),
+        ({"overlap": 0.59}, {"min_overlap": 0.6}, ("rejected", "overlap")),
+        # an ambiguity at max_ambiguity passes; above it, a runner-up 1 m away (chi-square
+        # (1 / 0.05)^2 = 400 in the match's covariance) is a distinct alternative
+        ({"ambiguity": 0.85}, {"max_ambiguity": 0.85}, ("added", "")),
+        ({"ambiguity": 0.86}, {"max_ambiguity": 0.85}, ("rejected", "ambiguity")),
+        # a runner-up 0.1 m along x: chi-square (0.1 / 0.05)^2 = 4, on the ridge for a ridge
+        # gate of 4.5 (a featureless direction, no alternative), off it for 3.5
+        ({"ambiguity": 0.9, "runner_up": (0.1, 0.0, 0.0)}, {"ridge_chi2": 4.5}, ("added", "")),
+        (
+            {"ambiguity": 0.9, "runner_up": (0.1, 0.0, 0.0)},
+            {"ridge_chi2": 3.5},
+            ("rejected", "ambiguity"),
+        ),
+        # 0.06 rad in heading against sd 0.03: chi-square 4 again
+        ({"ambiguity": 0.9, "runner_up": (0.0, 0.0, 0.06)}, {"ridge_chi2": 4.5}, ("added", "")),
+        (
+            {"ambiguity": 0.9, "runner_up": (0.0, 0.0, 0.06)},
+            {"ridge_chi2": 3.5},
+            ("rejected", "ambiguity"),
+        ),
+        # no runner-up at all: nothing to be confused with
+        ({"ambiguity": 0.9, "runner_up": (np.nan,) * 3}, {}, ("added", "")),
+    ],
+)
+def test_the_score_overlap_and_ambiguity_gates_at_their_thresholds(
+    monkeypatch, report, settings, verdict
+):
+    assert _gated(monkeypatch, _matcher_reporting(**report), **settings) == verdict
