@@ -42,20 +42,24 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "results" / "bench_graph.json"
 FIGURE = ROOT / "docs" / "img" / "graph_backend.png"
 FIGURE_MAP = ROOT / "docs" / "img" / "graph_backend_map.png"
+FIGURE_OUTLINE = ROOT / "docs" / "img" / "graph_backend_map_outline.png"
 FRONT_ENDS = ("submaps", "map")
 DEFAULT_SEED = 2013
 
 
-def log_path(seed: int) -> str:
-    """The dataset name of the default setting at simulator seed ``seed`` (made and cached on
-    first use, named by the simulator's recipe like every simulated dataset)."""
-    return "shrewbot-arena" if seed == DEFAULT_SEED else f"shrewbot-arena@{seed}"
+def log_path(seed: int, arena: str = "shrewbot-arena") -> str:
+    """The dataset name of the default setting (or of ``arena``'s: ``square-arena``,
+    ``cluttered-arena``) at simulator seed ``seed`` (made and cached on first use, named by the
+    simulator's recipe like every simulated dataset)."""
+    return arena if seed == DEFAULT_SEED else f"{arena}@{seed}"
 
 
-def one(seed: int, settings: dict, max_steps: int | None) -> tuple[dict, object]:
+def one(
+    seed: int, settings: dict, max_steps: int | None, arena: str = "shrewbot-arena"
+) -> tuple[dict, object]:
     from tslam import run
 
-    log = log_path(seed)
+    log = log_path(seed, arena)
     c0, t0 = time.process_time(), time.perf_counter()
     r = run.run(log, "graph", settings, noise_level=1.0, seed=0, max_steps=max_steps)
     cpu, wall = time.process_time() - c0, time.perf_counter() - t0
@@ -92,13 +96,69 @@ def one(seed: int, settings: dict, max_steps: int | None) -> tuple[dict, object]
 
 
 def _one_row(job) -> dict:
-    seed, settings, max_steps, front_end = job
-    row, result = one(seed, {**settings, "front_end": front_end}, max_steps)
-    if seed == DEFAULT_SEED and max_steps is None and not settings:  # the docs' figure: defaults
+    seed, settings, max_steps, front_end, arena = job
+    row, result = one(seed, {**settings, "front_end": front_end}, max_steps, arena)
+    default = arena == "shrewbot-arena" and seed == DEFAULT_SEED
+    if default and max_steps is None and not settings:  # the docs' figure: defaults
         from tslam.report.graph_plot import save_graph_figure
 
         save_graph_figure(result, FIGURE if front_end == "submaps" else FIGURE_MAP)
+        if front_end == "map":
+            save_outline_figure(result, "shrewbot-arena", FIGURE_OUTLINE)
     return row
+
+
+def outline_points(arena, spacing: float = 0.005) -> list[np.ndarray]:
+    """The wall and every obstacle of ``arena`` as closed point chains ``(n, 2)``."""
+    from tslam.robot.arena import Circle
+
+    chains = []
+    for shape in (arena.wall, *arena.obstacles):
+        if isinstance(shape, Circle):
+            n = max(int(2 * np.pi * shape.radius / spacing), 16)
+            a = np.linspace(0, 2 * np.pi, n + 1)
+            chains.append(shape.center + shape.radius * np.c_[np.cos(a), np.sin(a)])
+        else:
+            chains.append(np.vstack([shape.vertices, shape.vertices[:1]]))
+    return chains
+
+
+def save_outline_figure(result, arena_name: str, path: Path) -> Path:
+    """The map the back-end built (contact counts at the smoothed poses, the paper's grey
+    occupancy style) with the true arena outline drawn over it in the estimate's frame (the
+    rigid fit of the ground truth onto the smoothed trajectory): where the map's walls and
+    objects leave the outline is the map's error. For the eye only; the back-end never reads
+    the outline."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tslam import geometry
+    from tslam.robot.arena import load_arena
+
+    poses = result.poses_smoothed
+    h = geometry.align_2d(result.ground_truth[:, :2], poses[:, :2])
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    m = result.map
+    ax.imshow(m.probability, origin="lower", extent=m.extent, cmap="gray_r", vmin=0, vmax=1,
+              interpolation="nearest")  # fmt: skip
+    for i, chain in enumerate(outline_points(load_arena(arena_name))):
+        xy = geometry.apply_alignment(h, np.c_[chain, np.zeros(len(chain))])[:, :2]
+        ax.plot(xy[:, 0], xy[:, 1], color="tab:orange", lw=0.8, ls="--",
+                label="true outline (aligned)" if i == 0 else None)  # fmt: skip
+    ax.plot(poses[:, 0], poses[:, 1], color="tab:blue", lw=0.3, alpha=0.5, label="smoothed")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+    omega = result.metrics_smoothed["omega"]
+    ax.set_title(f"front_end=map: the map at the smoothed poses (Omega {omega:.2f})", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -153,6 +213,10 @@ def main(argv=None) -> dict:
         "--front-ends", default=",".join(FRONT_ENDS),
         help="the graph's front-ends to run side by side, comma-separated",
     )  # fmt: skip
+    p.add_argument(
+        "--arena", default="shrewbot-arena",
+        help="the simulated setting's arena (square-arena, cluttered-arena: the other worlds)",
+    )  # fmt: skip
     args = p.parse_args(argv)
     front_ends = [f for f in args.front_ends.split(",") if f]
     settings = json.loads(args.settings)
@@ -160,9 +224,9 @@ def main(argv=None) -> dict:
     from tslam import datasets
 
     for seed in seeds:  # simulate (and cache) first, so that workers only read
-        datasets.resolve(log_path(seed))
+        datasets.resolve(log_path(seed, args.arena))
     rows = []
-    jobs = [(seed, settings, args.max_steps, f) for seed in seeds for f in front_ends]
+    jobs = [(seed, settings, args.max_steps, f, args.arena) for seed in seeds for f in front_ends]
     pool = None
     if args.jobs > 1:
         import multiprocessing
@@ -188,6 +252,7 @@ def main(argv=None) -> dict:
     out = {
         "what": "graph back-end, lambda = 1, default settings, simulated logs by seed, "
         "each front-end on the same logs",
+        "arena": args.arena,
         "settings": settings,
         "front_ends": {
             f: {
@@ -199,7 +264,8 @@ def main(argv=None) -> dict:
     }
     from tslam.report import write_json
 
-    evaluation = (args.first_seed, args.logs, settings, args.max_steps, front_ends) == (
+    evaluation = (args.arena, args.first_seed, args.logs, settings, args.max_steps, front_ends) == (
+        "shrewbot-arena",
         DEFAULT_SEED,
         10,
         {},

@@ -13,8 +13,9 @@ uncertainty, then ICP) is refined by point-to-surface Gauss-Newton steps, and it
 is the point-to-surface Hessian ``H = sum J_i^T J_i / sigma_p^2`` in the keyframe's own tangent
 (``J_i = [n_b^T, n_b^T perp(p_i)]``: ``n_b`` the surface normal in the keyframe's frame, ``p_i``
 the contact), the points counting as ``independent_points`` at most. Where one circle or
-straight line fits the paired map points within ``point_sigma_m`` (a stretch of wall), the
-normals are that surface's, taken at the contacts: on a circle each points exactly at the
+straight line fits the paired map points about as well as the map's own local lines do
+(``surface_fit_ratio``: a stretch of wall, a cylinder), the normals are that surface's, taken
+at the contacts: on a circle each points exactly at the
 centre, so no row of ``J`` has any component along the turn about it (on a line, along the
 slide), whatever the sampling of the map; elsewhere (corners, boxes) each map point's own
 normal. It is **degeneracy aware**: ``H`` is eigen-decomposed in metres (heading scaled by
@@ -71,6 +72,13 @@ class MapSettings(pydantic.BaseModel):
         gt=0,
         description="an eigen-direction of the Hessian is kept if its information is at "
         "least that of this many contacts measured along it",
+    )
+    surface_fit_ratio: float = pydantic.Field(
+        1.5,
+        gt=0,
+        description="one circle or line stands for the matched map points (a wall; its "
+        "symmetry then gets exactly no information) if it fits them within this many times "
+        "the map's local spread across its own lines",
     )
     heading_length_m: float = pydantic.Field(
         0.1, gt=0, description="a heading change counts as this lever, in the eigen-analysis"
@@ -138,10 +146,11 @@ def voxel_map(points, owner, cell: float):
     return mean, oldest
 
 
-def map_normals(points, tree, radius: float, neighbours: int) -> np.ndarray:
+def map_normals(points, tree, radius: float, neighbours: int):
     """Unit normals ``(M, 2)`` of the map: the minor axis of each point's ``neighbours``
     nearest within ``radius``; zero where fewer than 3 are or the spread is not line-like
-    (minor variance above a quarter of the major)."""
+    (minor variance above a quarter of the major). And each one's spread across its line
+    ``(M,)`` (root-mean-square distance of the neighbours to it, m): the map's local noise."""
     k = min(neighbours, len(points))
     d, idx = tree.query(points, k=k)
     d, idx = d.reshape(len(points), k), idx.reshape(len(points), k)
@@ -152,7 +161,8 @@ def map_normals(points, tree, radius: float, neighbours: int) -> np.ndarray:
     q = (nb - centre[:, None]) * w[..., None]
     vals, vecs = np.linalg.eigh(np.einsum("nka,nkb->nab", q, q))
     line = (count >= 3) & (vals[:, 1] > 0) & (vals[:, 0] <= 0.25 * vals[:, 1])
-    return np.where(line[:, None], vecs[:, :, 0], 0.0)
+    spread = np.sqrt(np.maximum(vals[:, 0], 0.0) / np.maximum(count, 1))
+    return np.where(line[:, None], vecs[:, :, 0], 0.0), spread
 
 
 def fit_circle_or_line(points):
@@ -275,12 +285,18 @@ class MapFrontEnd:
         ref = sm.Reference.build(
             world, gs.field_resolution_m, gs.field_sigma_m, margin=gs.search_xy_max_m
         )
-        normals = map_normals(world, ref.tree, s.normal_radius_m, s.normal_neighbours)
+        normals, spread = map_normals(world, ref.tree, s.normal_radius_m, s.normal_neighbours)
         lines = np.flatnonzero(np.any(normals != 0, axis=1))
         if len(lines) < s.min_anchor_points:
             return []
         # pairs only with map points that have a normal
-        lines = (spatial.cKDTree(world[lines]), world[lines], normals[lines], owner[lines])
+        lines = (
+            spatial.cKDTree(world[lines]),
+            world[lines],
+            normals[lines],
+            owner[lines],
+            spread[lines],
+        )
         search_xy, search_th = self._window(n, here, owner)
         r = sm.match(
             ref,
@@ -390,23 +406,26 @@ class MapFrontEnd:
 
     def _pairs(self, lines, contacts, pose):
         """Point-to-surface pairs of the contacts at ``pose`` (world) with the map's ``lines``
-        (tree, points, normals, whisks): the Jacobian ``(m, 3)``, the signed distances
-        ``(m,)`` and each pair's map whisk ``(m,)``. Where one circle or line fits the paired
-        map points within ``point_sigma_m`` (a wall), its normals at the contacts are used, so
-        its symmetry (the turn about the centre, the slide) gets exactly no information;
-        elsewhere each map point's own normal."""
-        tree, points, normals, owner = lines
+        (tree, points, normals, whisks, local spreads): the Jacobian ``(m, 3)``, the signed
+        distances ``(m,)`` and each pair's map whisk ``(m,)``. Where one circle or line fits
+        the paired map points about as well as their own local lines do (root-mean-square
+        distance at most ``surface_fit_ratio`` times theirs: a stretch of wall, a cylinder),
+        its normals at the contacts are used, so its symmetry (the turn about the centre, the
+        slide) gets exactly no information; elsewhere (a corner) each map point's own normal."""
+        tree, points, normals, owner, spread = lines
         world = geometry.transform_points(pose, contacts)
         d, idx = tree.query(world, distance_upper_bound=self.s.correspondence_m)
         ok = np.isfinite(d)
         idx = idx[ok]
         nrm = normals[idx]
         res = np.sum(nrm * (world[ok] - points[idx]), axis=1)
-        paired = points[np.unique(idx)]
-        if len(paired) >= 5:
+        unique = np.unique(idx)
+        if len(unique) >= 5:
+            paired = points[unique]
             surface = fit_circle_or_line(paired)
             _, fit = surface_normal_and_distance(surface, paired)
-            if np.sqrt(np.mean(fit**2)) <= self.s.point_sigma_m:
+            local = np.sqrt(np.mean(spread[unique] ** 2))
+            if np.sqrt(np.mean(fit**2)) <= self.s.surface_fit_ratio * local:
                 nrm, res = surface_normal_and_distance(surface, world[ok])
         nb = nrm @ geometry.rotation_matrix(pose[2])  # world normal into k's frame: R^T n
         return point_to_line_jacobian(contacts[ok], nb), res, owner[idx]
