@@ -383,3 +383,47 @@ def test_the_score_overlap_and_ambiguity_gates_at_their_thresholds(
     monkeypatch, report, settings, verdict
 ):
     assert _gated(monkeypatch, _matcher_reporting(**report), **settings) == verdict
+
+
+# ------------------------------------------------- the pf: two particles, one, a wide blob
+def test_two_particles_are_weighed_by_the_hand_likelihood_and_one_is_not_weighed():
+    ctx = RunContext("whisker", np.zeros(3), 2, 1.0, np.array([0.1, 0.0, 0.0]))
+    pair = ParticleFilter(ctx, np.random.default_rng(3), **{**HAND, "n_particles": 2})
+    for st in _hand_steps():
+        pair.step(st)
+    ll = np.array([_hand_log_likelihood(x, "full")[0] for x in pair.poses[:, 0]])
+    assert abs(ll[0] - ll[1]) > 1e-3  # the two particles tell apart
+    w = np.exp(0.5 * (ll - ll.max()))  # the gain 0.5, equal weights before the whisk
+    np.testing.assert_allclose(pair.last_weights, w / w.sum(), rtol=1e-9)
+    # one particle has weight 1 whatever it sees: nothing to weigh, nothing to resample
+    one = ParticleFilter(ctx, np.random.default_rng(3), **{**HAND, "n_particles": 1})
+    for st in _hand_steps():
+        one.step(st)
+    assert one.last_weights is None
+    assert one.diagnostics()["n_resamples"] == 0
+
+
+def test_a_wide_blob_on_one_cell_tiles_lands_whole_in_every_particles_map():
+    """40 particles at the origin, never resampled, each fusing one contact whose blob covers
+    49 cells, on tiles of one cell: the tile pool must be reserved for 40 x 49 tiles (the
+    blob's reach bounds it). Expected: a 1.0 m map of 0.1 m cells (cell (ix, iy) covers
+    x in [-0.5 + 0.1 ix, ...)), the contact at the origin in cell (5, 5); a blob of 1 nat at
+    its centre, sd 0.2 m, reaching 0.4 m = 4 cells: round(100 exp(-(dx^2 + dy^2) / 8)) units
+    for dx^2 + dy^2 <= 16, on the prior's -220."""
+    settings = {
+        "extent_m": 1.0, "resolution_m": 0.1, "tile_cells": 1, "map_centre": (0.0, 0.0),
+        "n_blob": 1, "blob_strength": 1.0, "r_blob": 0.2, "blob_cutoff": 2.0,
+        "n_particles": 40, "resample": "neff", "neff_threshold": 1e-9,
+    }  # fmt: skip
+    ctx = RunContext("whisker", np.zeros(3), 1, 1.0, np.array([0.01, 0.01, 0.01]))
+    pf = ParticleFilter(ctx, np.random.default_rng(0), **settings)
+    pf.step(Step(0, 0.0, np.zeros(3), np.full(3, 0.01), np.zeros((1, 2)), np.zeros((0, 2))))
+    expected = np.full((10, 10), -220)
+    for dy in range(-4, 5):
+        for dx in range(-4, 5):
+            if dx * dx + dy * dy <= 16:
+                expected[5 + dy, 5 + dx] += round(100 * math.exp(-(dx * dx + dy * dy) / 8))
+    assert np.sum(expected != -220) == 49
+    for i in range(40):
+        np.testing.assert_array_equal(pf.grids.dense(i), expected, f"particle {i}")
+    pf.grids.check()
