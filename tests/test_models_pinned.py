@@ -427,3 +427,49 @@ def test_a_wide_blob_on_one_cell_tiles_lands_whole_in_every_particles_map():
     for i in range(40):
         np.testing.assert_array_equal(pf.grids.dense(i), expected, f"particle {i}")
     pf.grids.check()
+
+
+def _weighed_second_whisk(with_sweep=True, **settings):
+    """The hand filter after its two whisks (the first fused, the second weighed), with
+    ``settings`` over HAND; ``with_sweep=False``: the steps carry no whisker sweep."""
+    ctx = RunContext("whisker", np.zeros(3), 2, 1.0, np.array([0.1, 0.0, 0.0]))
+    pf = ParticleFilter(ctx, np.random.default_rng(11), **{**HAND, **settings})
+    sigma = np.array([0.1, 0.0, 0.0])
+    for k, (st, free) in enumerate(zip(_hand_steps(), (FREE, FREE_2), strict=True)):
+        pf.step(st if with_sweep else Step(k, float(k), np.zeros(3), sigma, CONTACT, free))
+    return pf
+
+
+def _free_logs(x):
+    """log max(1 - p, floor) of each point of the second arc, for a particle at (x, 0, 0)."""
+    return [math.log(max(1.0 - _p(_hand_cell(x + hx, hy)), 0.12)) for hx, hy in FREE_2]
+
+
+def _contact_log(x):
+    return math.log(max(_p(_hand_cell(x + 0.01, 0.02)), 0.12))
+
+
+def _hand_weights(ll, gain=0.5):
+    w = np.exp(gain * (ll - ll.max()))
+    return w / w.sum()
+
+
+def test_a_free_weight_of_two_squares_the_free_points_likelihood():
+    # no miss term: a particle's log-likelihood is the contact's log plus twice the sum of
+    # its free points' logs (the exponent of eq. "free_weight")
+    pf = _weighed_second_whisk(free_weight=2.0, p_miss=0.0)
+    ll = np.array([_contact_log(x) + 2.0 * sum(_free_logs(x)) for x in pf.poses[:, 0]])
+    np.testing.assert_allclose(pf.last_weights, _hand_weights(ll), rtol=1e-9)
+
+
+def test_without_a_sweep_each_free_point_misses_on_its_own():
+    # no whisker sweep to group the free points into arcs: each point is one observation
+    # with its own miss rate, log(0.2 + 0.8 (1 - p)) per point (floored)
+    pf = _weighed_second_whisk(with_sweep=False)
+    ll = np.array(
+        [
+            _contact_log(x) + sum(math.log(0.2 + 0.8 * math.exp(t)) for t in _free_logs(x))
+            for x in pf.poses[:, 0]
+        ]
+    )
+    np.testing.assert_allclose(pf.last_weights, _hand_weights(ll), rtol=1e-9)
