@@ -57,6 +57,9 @@ class Target(NamedTuple):
 #: (settings 0-6; 7-12 are the clearance model, which is not mutated).
 NO_JIT = (("NUMBA_DISABLE_JIT", "1"),)
 PF_OLD = ["tests/test_grid.py", *(f"{AGREES}[settings{i}]" for i in range(7))]
+#: The clearance model's agreement cases: pre-existing, not in the before selection; the after
+#: phase of pf-model runs them for the clearance branches inside build_model and _move.
+CLEARANCE = [f"{AGREES}[settings{i}]" for i in range(7, 13)]
 MODULES = {
     "resampling": Target("tslam/resampling.py", ["tests/test_resampling.py"],
                          ["tests/test_properties.py", *ADDED]),
@@ -72,7 +75,7 @@ MODULES = {
         "_log_likelihood", "_fuse_free", "_fuse_groups"), NO_JIT),
     # the model built from the settings (floor, penalty-only cap, free weight, blob peak,
     # free step), the gain and the weights, the motion noise
-    "pf-model": Target("tslam/backends/particle_filter.py", PF_OLD, [PINNED], 4, (
+    "pf-model": Target("tslam/backends/particle_filter.py", PF_OLD, [PINNED, *CLEARANCE], 4, (
         "effective_free_weight", "build_model", "free_group_size", "motion",
         "noisy_increments", "normalised_log_weights", "ParticleFilter._move",
         "ParticleFilter._weigh", "ParticleFilter._fuse"), NO_JIT),
@@ -226,7 +229,9 @@ def run_module(
         only = json.loads((RESULTS / f"{key}-{source}.json").read_text())["survivor_specs"]
     copy, sha = scratch_copy(commit)
     if tests_from is not None:  # the code as mutated before, the new tests as they are now
-        for path in {t.split("::")[0] for t in new_tests}:
+        # only the files of new tests (test_pf.py's cases stay as the code had them)
+        old_files = {t.split("::")[0] for t in old_tests}
+        for path in {t.split("::")[0] for t in new_tests} - old_files:
             text = subprocess.run(
                 ["git", "show", f"{tests_from}:{path}"], cwd=ROOT, capture_output=True,
                 check=True,
