@@ -473,3 +473,24 @@ def test_without_a_sweep_each_free_point_misses_on_its_own():
         ]
     )
     np.testing.assert_allclose(pf.last_weights, _hand_weights(ll), rtol=1e-9)
+
+
+def test_three_hundred_unresampled_particles_each_fuse_the_hand_map():
+    # every particle its own group of copies (no resampling), more groups than any small
+    # count: each map, the last one's too, is the hand-worked first-whisk map
+    ctx = RunContext("whisker", np.zeros(3), 1, 1.0, np.array([0.1, 0.0, 0.0]))
+    pf = ParticleFilter(ctx, np.random.default_rng(0), **{**HAND, "n_particles": 300})
+    pf.step(_hand_steps()[0])
+    for i in (0, 255, 256, 257, 298, 299):
+        np.testing.assert_array_equal(pf.grids.dense(i), HAND_MAP, f"particle {i}")
+
+
+def test_a_likelihood_table_whose_probabilities_underflow_stays_finite():
+    # a cell of -80000 units has p = 1 / (1 + e^800), 0 in double precision: its contact
+    # log-likelihood is taken at the least positive floor, log 1e-300, not log 0
+    from tslam import grid
+
+    with np.errstate(over="ignore"):  # e^800 overflows to inf on the way: p = 0 exactly
+        log_p, log_1mp = grid.log_likelihood_tables(-80000, -79999)
+    np.testing.assert_allclose(log_p, math.log(1e-300), rtol=1e-12)
+    np.testing.assert_allclose(log_1mp, 0.0, atol=1e-12)
