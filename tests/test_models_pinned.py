@@ -494,3 +494,39 @@ def test_a_likelihood_table_whose_probabilities_underflow_stays_finite():
         log_p, log_1mp = grid.log_likelihood_tables(-80000, -79999)
     np.testing.assert_allclose(log_p, math.log(1e-300), rtol=1e-12)
     np.testing.assert_allclose(log_1mp, 0.0, atol=1e-12)
+
+
+# ------------------------------------------------- the pairwise consistency gate
+def _out_back_and_on():
+    """The out-and-back run and 5 more steps of 2 cm: keyframe 40 is 5 cm beyond keyframe 0
+    on one side, keyframe 45 5 cm on the other; with ``near_m`` 6 cm they are the only
+    candidate pairs (keyframe 5 is 30 cm from keyframe 45)."""
+    steps = _out_and_back()
+    rng = np.random.default_rng(1)
+    for i in range(41, 46):
+        odo = np.array([0.02, 0.0, 0.0])
+        steps.append(Step(i, float(i), odo, SIGMA, contacts=rng.uniform(-0.2, 0.2, (25, 2))))
+    return steps
+
+
+@pytest.mark.parametrize(("threshold", "status"), [(4.6, "added"), (4.4, "pending")])
+def test_the_pairwise_consistency_gate_at_a_known_chi_square(monkeypatch, threshold, status):
+    # loop (0, 40) agrees with the estimate exactly; loop (0, 45) is 0.15 m off along its
+    # x (innovation chi-square 9, inside the gate). Their cycle, (0, 40) then 40 -> 45 then
+    # (0, 45) reversed, is the identity moved by 0.15 m, in covariance 2 x 0.05^2 per axis
+    # (both matches) plus 5 steps of (1e-4)^2: chi-square 0.15^2 / (0.005 + 5e-8) = 4.49996
+    exact, offset = _matcher((0.0, 0.0, 0.0)), _matcher((0.15, 0.0, 0.0))
+
+    def match(ref, contacts, guess, **kwargs):  # (0, 45)'s guess has x = -0.05
+        return (offset if guess[0] < 0 else exact)(ref, contacts, guess, **kwargs)
+
+    monkeypatch.setattr(pose_graph.sm, "match", match)
+    steps = _out_back_and_on()
+    ctx = RunContext("whisker", np.zeros(3), len(steps), 1.0, SIGMA)
+    settings = {"loop_min_gap": 40, "near_m": 0.06, "consistency_chi2": threshold}
+    be, _ = make_backend("graph", settings, ctx, np.random.default_rng(0))
+    for st in steps:
+        be.step(st)
+    loops = be.diagnostics()["loops"]
+    assert [(lp["j"], lp["k"]) for lp in loops] == [(0, 40), (0, 45)]
+    assert [lp["status"] for lp in loops] == [status, status], f"cycle gate at {threshold}"
