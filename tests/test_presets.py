@@ -15,7 +15,7 @@ from tslam.robot.simulator import simulate_to_file
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: The shaft model as benchmarks/bench_pf_accuracy.py held it before presets (the known answer).
+#: The shaft model as the localisation benchmark ran it before presets existed (the known answer).
 SHAFT = {
     "localisation_model": "clearance",
     "likelihood_gain": 0.3,
