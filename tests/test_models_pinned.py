@@ -530,3 +530,49 @@ def test_the_pairwise_consistency_gate_at_a_known_chi_square(monkeypatch, thresh
     loops = be.diagnostics()["loops"]
     assert [(lp["j"], lp["k"]) for lp in loops] == [(0, 40), (0, 45)]
     assert [lp["status"] for lp in loops] == [status, status], f"cycle gate at {threshold}"
+
+
+# ------------------------------------------------- the grid's edges
+def _one_tile_grid():
+    """An 8 x 8 map of 0.1 m cells on one tile of 8 cells, x and y in [-0.4, 0.4): every
+    row of the tile is a row of the map. The prior 0.1 is -220 units; bounds +-460."""
+    from tslam import grid
+
+    spec = grid.GridSpec.centred((0.0, 0.0), 0.8, 0.1, 8)
+    return grid, spec, grid.SharedGrids(spec, 1, -220, -460, 460)
+
+
+def test_a_point_just_off_the_map_reads_the_background_not_the_far_edge():
+    grid, spec, grids = _one_tile_grid()
+    # a blob of 300 units on the top row's cell (4, 7), centre (0.05, 0.35)
+    kernel = (np.array([0]), np.array([0]), np.array([300]))
+    grids.fuse(np.zeros((1, 3)), np.array([0]), np.array([[0.05, 0.35]]), np.zeros((0, 2)),
+               0, kernel, 0.5)  # fmt: skip
+    assert grids.dense(0)[7, 4] == 80
+    log_p, log_1mp = grid.log_likelihood_tables(-460, 460)
+    prior = math.log(1.0 / (1.0 + math.exp(2.2)))  # p(-220 units)
+    # a contact just below the map (row -1 of column 4), just above it (row 8), on the cell
+    for y, expected in ((-0.45, prior), (0.45, prior), (0.35, math.log(1 / (1 + math.exp(-0.8))))):
+        got = grids.log_likelihood(np.zeros((1, 3)), np.array([[0.05, y]]), np.zeros((0, 2)),
+                                   log_p, log_1mp)  # fmt: skip
+        np.testing.assert_allclose(got, [expected], rtol=1e-12, err_msg=f"y = {y}")
+    # the same off the left and right edges, in the blob's row
+    grids.fuse(np.zeros((1, 3)), np.array([0]), np.array([[0.35, 0.05], [-0.35, -0.05]]),
+               np.zeros((0, 2)), 0, kernel, 0.5)  # fmt: skip
+    for x, y in ((-0.45, 0.05), (0.45, -0.05)):
+        got = grids.log_likelihood(np.zeros((1, 3)), np.array([[x, y]]), np.zeros((0, 2)),
+                                   log_p, log_1mp)  # fmt: skip
+        np.testing.assert_allclose(got, [prior], rtol=1e-12, err_msg=f"x = {x}")
+
+
+def test_the_grid_refuses_a_negative_blob_and_arcs_of_no_points():
+    from tslam import grid
+    from tslam.errors import TslamError
+
+    with pytest.raises(TslamError, match="r_blob"):
+        grid.blob_kernel(-0.025, 0.0125, 2.0, 100.0)
+    _, _, grids = _one_tile_grid()
+    tables = grid.log_likelihood_tables(-460, 460)
+    with pytest.raises(TslamError, match="groups of 0"):
+        grids.log_likelihood(np.zeros((1, 3)), np.zeros((0, 2)), np.zeros((0, 2)), *tables,
+                             free_group=0, p_miss=0.1)  # fmt: skip
