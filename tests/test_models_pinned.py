@@ -523,7 +523,9 @@ def test_the_pairwise_consistency_gate_at_a_known_chi_square(monkeypatch, thresh
     monkeypatch.setattr(pose_graph.sm, "match", match)
     steps = _out_back_and_on()
     ctx = RunContext("whisker", np.zeros(3), len(steps), 1.0, SIGMA)
-    settings = {"loop_min_gap": 40, "near_m": 0.06, "consistency_chi2": threshold}
+    # found one keyframe apart (9th and 10th), inside a window of one
+    settings = {"loop_min_gap": 40, "near_m": 0.06, "consistency_chi2": threshold,
+                "consistency_window": 1}  # fmt: skip
     be, _ = make_backend("graph", settings, ctx, np.random.default_rng(0))
     for st in steps:
         be.step(st)
@@ -576,3 +578,26 @@ def test_the_grid_refuses_a_negative_blob_and_arcs_of_no_points():
     with pytest.raises(TslamError, match="groups of 0"):
         grids.log_likelihood(np.zeros((1, 3)), np.zeros((0, 2)), np.zeros((0, 2)), *tables,
                              free_group=0, p_miss=0.1)  # fmt: skip
+
+
+@pytest.mark.parametrize(("extra", "status"), [(2, "pending"), (3, "rejected")])
+def test_a_lone_loop_waits_consistency_window_keyframes_then_is_refused(monkeypatch, extra, status):
+    # loop (0, 40), 0.1 m off (inside the innovation gate, no partner), found at the 9th
+    # keyframe; then the run goes on along -x, 5 cm a step, past any candidate (near_m 6 cm):
+    # with a window of 2 it still waits 2 keyframes later and is refused at the 3rd
+    monkeypatch.setattr(pose_graph.sm, "match", _matcher((0.1, 0.0, 0.0)))
+    steps = _out_and_back()
+    rng = np.random.default_rng(2)
+    for i in range(41, 41 + 5 * extra):
+        odo = np.array([0.05, 0.0, 0.0])
+        steps.append(Step(i, float(i), odo, SIGMA, contacts=rng.uniform(-0.2, 0.2, (25, 2))))
+    ctx = RunContext("whisker", np.zeros(3), len(steps), 1.0, SIGMA)
+    settings = {"loop_min_gap": 40, "near_m": 0.06, "consistency_window": 2}
+    be, _ = make_backend("graph", settings, ctx, np.random.default_rng(0))
+    for st in steps:
+        be.step(st)
+    loops = be.diagnostics()["loops"]
+    assert [(lp["j"], lp["k"]) for lp in loops] == [(0, 40)]
+    assert loops[0]["status"] == status, f"{extra} keyframes later"
+    if status == "rejected":
+        assert loops[0]["reason"] == "inconsistent"

@@ -74,7 +74,8 @@ MODULES = {
         "blob_kernel", "SharedGrids.log_likelihood", "SharedGrids.fuse", "_cell_value",
         "_log_likelihood", "_fuse_free", "_fuse_groups"), NO_JIT),
     # the model built from the settings (floor, penalty-only cap, free weight, blob peak,
-    # free step), the gain and the weights, the motion noise
+    # free step), the gain and the weights, the motion noise. The file before it became the
+    # package tslam/backends/particle_filter/ (functions moved unchanged): --commit ea16562
     "pf-model": Target("tslam/backends/particle_filter.py", PF_OLD, [PINNED, *CLEARANCE], 4, (
         "effective_free_weight", "build_model", "free_group_size", "motion",
         "noisy_increments", "normalised_log_weights", "ParticleFilter._move",
@@ -228,6 +229,9 @@ def run_module(
         source = "after" if recheck else "before"
         only = json.loads((RESULTS / f"{key}-{source}.json").read_text())["survivor_specs"]
     copy, sha = scratch_copy(commit)
+    if not (copy / module).exists():
+        shutil.rmtree(copy.parent, ignore_errors=True)
+        raise SystemExit(f"{module} is not in commit {sha[:8]}: pass --commit (MODULES' note)")
     if tests_from is not None:  # the code as mutated before, the new tests as they are now
         # only the files of new tests (test_pf.py's cases stay as the code had them)
         old_files = {t.split("::")[0] for t in old_tests}
