@@ -65,8 +65,6 @@ backends:
   # on a 10 cm likelihood field. The search window is 3 sigma of the relative pose's own
   # covariance; its bounds (0.1-4 m, 0.03-0.5 rad) only bound the work of one search, so that
   # a loop back after metres and tens of degrees of drift is still searched whole.
-  # Chosen on Intel and the synthetic buildings of tests/test_laser_loops.py; MIT CSAIL and the
-  # Freiburg clinic only check them (docs/real_data.md).
   graph:
     odometry_source: scan-match
     keyframe_interval: 40
@@ -92,13 +90,5 @@ backends:
     distinct_theta: 0.2
     min_score: 0.3
     min_overlap: 0.4
-    # A match is scored over what the reference observed (its contacts and the free points
-    # along its beams, laid 0.3 m apart by the front-end: free_spacing_m), so that a source
-    # reaching past the reference is not pulled into it; in a corridor that pull beat the truth.
-    match_region: observed
-    observed_radius_m: 0.3
-    # Corridors make every match's runner-up nearly tie: such a match is held until another
-    # keyframe's loop agrees with its best peak and with no other pairing of the two's peaks.
-    ambiguous_loops: group
     map_extent_m: null
     map_resolution_m: 0.05
