@@ -1,8 +1,7 @@
-"""Is the tactile scan matcher biased? Matches of ground-truth submaps started at the truth, and
-the loops the back-end adds on a whole log.
+"""Is the tactile scan matcher biased? Matches of ground-truth submaps started at the truth.
 
     .venv/bin/python benchmarks/bench_match_bias.py                  # default log, ~25 s
-    .venv/bin/python benchmarks/bench_match_bias.py --log shrewbot-arena@7 --gaps 10 20 --no-run
+    .venv/bin/python benchmarks/bench_match_bias.py --log shrewbot-arena@7 --gaps 10 20
 
 Pairs: keyframes ``k`` (every 5th whisk after the 100th, 150 drawn at random) of a simulated log
 and ``j = k - gap``. Source: the contacts (and free points) of whisks ``k-5 .. k`` placed by
@@ -11,11 +10,10 @@ and ``j = k - gap``. Source: the contacts (and free points) of whisks ``k-5 .. k
 (correlative search, ICP, the back-end's default matcher settings) from the *true* relative
 pose, so a perfect matcher returns it. Reported per gap: the error along the line from ``j`` to
 ``k`` (negative: the match puts ``k`` too close to ``j``), its median and mean, the median error
-and the median ratio of measured to true distance.
-
-Then (unless ``--no-run``) the ``graph`` back-end runs on the log with its defaults, and the
-loops it added are compared with the truth in the same way, beside the estimate's relative pose
-that each match started from (its "guess"). Writes ``benchmarks/results/bench_match_bias.json``.
+and the median ratio of measured to true distance. A probe of one component (the matcher, no
+back-end run), so a script; the loops the ``graph`` back-end adds on a whole log, against the
+truth, are the sweep ``benchmarks/sweeps/graph_loops.yaml``. Writes
+``benchmarks/results/bench_match_bias.json``.
 """
 
 from __future__ import annotations
@@ -94,57 +92,10 @@ def measure(log: str, gap: int, settings: dict | None = None, n_pairs: int = 150
     }  # fmt: skip
 
 
-def along_error(measured, truth) -> tuple[np.ndarray, np.ndarray]:
-    """Error of ``measured`` relative poses along the true direction, and the distances."""
-    dist = np.hypot(truth[:, 0], truth[:, 1])
-    e = measured[:, :2] - truth[:, :2]
-    return np.sum(e * truth[:, :2], axis=1) / np.maximum(dist, 1e-12), dist
-
-
-def similarity_scale(estimate, truth) -> float:
-    """``s`` of the best ``truth ~ s R estimate + t`` (2-D Umeyama): above 1, the estimate is
-    smaller than the truth."""
-    a, b = estimate - estimate.mean(0), truth - truth.mean(0)
-    u, sv, vt = np.linalg.svd(b.T @ a / len(a))
-    d = np.array([1.0, np.sign(np.linalg.det(u @ vt))])
-    return float(np.sum(sv * d) / np.mean(np.sum(a * a, axis=1)))
-
-
-def added_loops(log: str, settings: dict | None = None) -> dict:
-    """The loops the back-end adds on ``log`` (defaults, lambda = 1) against the truth."""
-    from tslam import geometry
-    from tslam.run import run
-
-    r = run(log, "graph", settings or {}, 1.0, seed=0)
-    loops = [lp for lp in r.diagnostics["loops"] if lp["status"] == "added"]
-    j = np.array([lp["j"] for lp in loops])
-    k = np.array([lp["k"] for lp in loops])
-    truth = geometry.ominus(r.ground_truth[k], r.ground_truth[j])
-    out = {
-        "log": log,
-        "loops_added": len(loops),
-        "omega_smoothed": r.metrics_smoothed["omega"],
-        "scale_smoothed": similarity_scale(r.poses_smoothed[:, :2], r.ground_truth[:, :2]),
-        "scale_online": similarity_scale(r.poses[:, :2], r.ground_truth[:, :2]),
-    }
-    for name, rel in (("match", np.array([lp["z"] for lp in loops])),
-                      ("guess", np.array([lp["guess"] for lp in loops]))):  # fmt: skip
-        along, dist = along_error(rel, truth)
-        far = dist > 0.05
-        out[name] = {
-            "n": int(far.sum()),
-            "along_median_m": float(np.median(along[far])),
-            "error_median_m": float(np.median(np.hypot(*(rel[:, :2] - truth[:, :2]).T))),
-            "ratio_median": float(np.median(np.hypot(*rel[far, :2].T) / dist[far])),
-        }
-    return out
-
-
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--log", default="shrewbot-arena")
     p.add_argument("--gaps", type=int, nargs="+", default=[10, 20, 30])
-    p.add_argument("--no-run", action="store_true", help="skip the whole-log back-end run")
     p.add_argument("--settings", default="{}", help="graph settings as JSON (submaps, matcher)")
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args(argv)
@@ -165,20 +116,6 @@ def main(argv=None) -> dict:
         "settings": settings,
         "rows": rows,
     }
-    if not args.no_run:
-        loops = out["added_loops"] = added_loops(args.log, settings)
-        print(
-            f"{args.log} graph: smoothed Omega {loops['omega_smoothed']:.3f}; truth = s x estimate "
-            f"with s {loops['scale_smoothed']:.3f} smoothed, {loops['scale_online']:.3f} online"
-        )
-        for name in ("match", "guess"):
-            v = loops[name]
-            print(
-                f"{args.log} {loops['loops_added']} added loops, {name:5s}: along median "
-                f"{v['along_median_m'] * 100:+.1f} cm, |error| median "
-                f"{v['error_median_m'] * 100:.1f} cm, distance ratio {v['ratio_median']:.2f} "
-                f"({v['n']} loops over 5 cm)"
-            )
     from tslam.report import write_json
 
     write_json(args.out, out)

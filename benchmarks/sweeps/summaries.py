@@ -219,3 +219,50 @@ def mapping(folder: Path) -> dict:
     }
     out["pass"] = bool(out["surface_mean_p"] > prior and out["free_mean_p"] < prior)
     return out
+
+
+def _similarity_scale(estimate: np.ndarray, truth: np.ndarray) -> float:
+    """``s`` of the best ``truth ~ s R estimate + t`` (2-D Umeyama): above 1, the estimate is
+    smaller than the truth."""
+    a, b = estimate - estimate.mean(0), truth - truth.mean(0)
+    u, sv, vt = np.linalg.svd(b.T @ a / len(a))
+    d = np.array([1.0, np.sign(np.linalg.det(u @ vt))])
+    return float(np.sum(sv * d) / np.mean(np.sum(a * a, axis=1)))
+
+
+def added_loops(folder: Path) -> dict:
+    """graph_loops.yaml: per log, the loops the ``graph`` back-end added (its diagnostics) against
+    the truth: the error of the match (``z``) and of the estimate it started from (``guess``)
+    along the line from ``j`` to ``k`` (negative: ``k`` put too close to ``j``), the median error
+    and the median ratio of measured to true distance (loops over 5 cm long); and the scale
+    ``s`` of ``truth ~ s x estimate`` of the smoothed and the online paths."""
+    from tslam import geometry
+
+    out = {}
+    for record, res in _runs(folder):
+        loops = [lp for lp in res.diagnostics["loops"] if lp["status"] == "added"]
+        j = np.array([lp["j"] for lp in loops])
+        k = np.array([lp["k"] for lp in loops])
+        truth = geometry.ominus(res.ground_truth[k], res.ground_truth[j])
+        dist = np.hypot(truth[:, 0], truth[:, 1])
+        far = dist > 0.05
+        row = {
+            "log": record["log"],
+            "loops_added": len(loops),
+            "omega_smoothed": res.metrics_smoothed["omega"],
+            "scale_smoothed": _similarity_scale(res.poses_smoothed[:, :2], res.ground_truth[:, :2]),
+            "scale_online": _similarity_scale(res.poses[:, :2], res.ground_truth[:, :2]),
+        }
+        for name in ("z", "guess"):
+            rel = np.array([lp[name] for lp in loops])
+            along = np.sum((rel[:, :2] - truth[:, :2]) * truth[:, :2], axis=1) / np.maximum(
+                dist, 1e-12
+            )
+            row["match" if name == "z" else "guess"] = {
+                "n": int(far.sum()),
+                "along_median_m": float(np.median(along[far])),
+                "error_median_m": float(np.median(np.hypot(*(rel[:, :2] - truth[:, :2]).T))),
+                "ratio_median": float(np.median(np.hypot(*rel[far, :2].T) / dist[far])),
+            }
+        out[record["log"]] = row
+    return {"by_log": out}
