@@ -39,16 +39,14 @@ from pathlib import Path
 
 import numpy as np
 
+from tslam import geometry
+from tslam.backends.graph_optimizer import PoseGraphOptimizer
+from tslam.backends.loop_consistency import consistent_loop_closures
+from tslam.graph_file import optimize_g2o_file
+from tslam.logs.g2o import read_g2o, with_false_loop_closures, write_g2o
+from tslam.logs.tum import read_tum
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from tslam import geometry  # noqa: E402
-from tslam.backends.graph_optimizer import PoseGraphOptimizer  # noqa: E402
-from tslam.backends.loop_consistency import consistent_loop_closures  # noqa: E402
-from tslam.graph_file import optimize_g2o_file  # noqa: E402
-from tslam.logs.g2o import read_g2o, with_false_loop_closures, write_g2o  # noqa: E402
-from tslam.logs.tum import read_tum  # noqa: E402
-
 POSEGRAPH = REPO / "datasets" / "posegraph"
 OLSON = POSEGRAPH / "manhattan_ground_truth"
 F_STAR = {"intel": 52.35, "manhattan": 6432.0, "CSAIL": 31.70, "city10000": 638.6}
