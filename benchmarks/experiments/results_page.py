@@ -802,6 +802,56 @@ def section_suite(data_root: Path, img: Path) -> str:
     return "\n".join(parts)
 
 
+SCALE = REPO / "benchmarks" / "results" / "bench_scale.json"
+
+
+def section_scale(path: Path = SCALE) -> str:
+    """The 10-hour building log (``benchmarks/bench_scale.py``'s stored figures)."""
+    if not path.exists():
+        return ""
+    r = json.loads(path.read_text())
+    rows = []
+    for method in ("pf", "graph"):
+        m = r.get(method)
+        if not m:
+            continue
+        for hour, w in sorted(m["per_hour"].items(), key=lambda kv: int(kv[0])):
+            rows.append(
+                [
+                    method,
+                    hour,
+                    f"{w['cpu_ms_mean']:.3g}",
+                    f"{w['cpu_ms_median']:.3g}",
+                    f"{w['map_storage_mb']:.3g}" if "map_storage_mb" in w else "-",
+                ]
+            )
+    whole = [
+        f"`{k}`: {r[k]['total_cpu_s']:.0f} CPU s for the whole log, peak RSS "
+        f"{r[k]['peak_rss_mb']:.0f} MiB, Omega {fmt(r[k]['metrics']['omega'])}, largest error "
+        f"{fmt(r[k]['metrics']['error_max_m'])} m"
+        for k in ("pf", "graph")
+        if k in r
+    ]
+    parts = [
+        "## Scale: a 10-hour log in the building",
+        "",
+        f"`{r['log']}` ({r['whisks_per_hour']} whisks an hour), simulated in "
+        f"{r['simulate']['cpu_s']:.0f} CPU s. CPU time per whisk of `step()` over the hour "
+        "before each mark (one core, on a machine shared with other jobs), and for `pf` "
+        "(N_P = 100, a 10 m x 10 m map) its map storage at the mark.",
+        "",
+        md_table(["method", "hour", "CPU ms/whisk, mean", "median", "map MB"], rows),
+        "",
+        "; ".join(whole) + ".",
+        "",
+        *[f"- {v}" for v in r.get("verdicts", [])],
+        "",
+        "*Made by `python benchmarks/bench_scale.py` (`benchmarks/results/bench_scale.json`).*",
+        "",
+    ]
+    return "\n".join(parts)
+
+
 HEADER = """# Results: the paper's experiments, reproduced and extended
 
 Pearson et al. (ICRA 2013) evaluated their tactile SLAM filter on 2857 whisks (62 minutes) of
@@ -833,6 +883,7 @@ def build_page(data_root: Path = DATA, page: Path = PAGE, img: Path = IMG) -> Pa
     img.mkdir(parents=True, exist_ok=True)
     sections = [
         section_suite(data_root, img),
+        section_scale(),
         section_localisation(data_root, img),
         section_mapping(data_root, img),
         section_params(data_root, img),
