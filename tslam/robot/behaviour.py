@@ -314,6 +314,11 @@ class FrontierExploration:
         )
         self._state: dict[tuple[int, int], int] = {}  # cell -> FREE or TOUCHED
         self._given_up: set[tuple[int, int]] = set()
+        # A search that found no frontier stays true until the cells or the given-up set change:
+        # (version, cells searched, its start, whether the start was a frontier). Without it a
+        # fully explored building costs a search of every cell at every whisk.
+        self._version = 0
+        self._exhausted: tuple | None = None
         self._goal: tuple[int, int] | None = None
         self._goal_age = 0
         self._last_pose = None
@@ -333,10 +338,15 @@ class FrontierExploration:
         tips = whisk.sweep_tips.copy()
         tips[whisk.contact, -1] = np.nan  # the last tip of a contact is the contact itself
         free = geometry.transform_points(pose, tips.reshape(-1, 2))
+        known = len(self._state)
         for xy in [pose[:2], *free[np.isfinite(free[:, 0])]]:
             self._state.setdefault(self._cell(xy), self._FREE)
+        changed = len(self._state) != known
         for xy in geometry.transform_points(pose, whisk.contact_est[whisk.contact]):
-            self._state[self._cell(xy)] = self._TOUCHED
+            cell = self._cell(xy)
+            changed |= self._state.get(cell) != self._TOUCHED
+            self._state[cell] = self._TOUCHED
+        self._version += changed
 
     def _passable(self, cell) -> bool:
         return self._state.get(cell) == self._FREE
@@ -352,6 +362,11 @@ class FrontierExploration:
         there is no goal (which it then becomes); empty when none is reachable."""
         from collections import deque
 
+        if self._goal is None and self._exhausted is not None:
+            version, searched, old_start, start_was_frontier = self._exhausted
+            if version == self._version and start in searched:
+                if start == old_start or not start_was_frontier:
+                    return []  # the same cells, reachable the same way: still no frontier
         parent = {start: start}
         queue = deque([start])
         found = None
@@ -369,6 +384,8 @@ class FrontierExploration:
                     parent[nxt] = cell
                     queue.append(nxt)
         if found is None:
+            if self._goal is None:
+                self._exhausted = (self._version, parent, start, self._is_frontier(start))
             return []
         path = [found]
         while parent[path[-1]] != start:
@@ -406,6 +423,7 @@ class FrontierExploration:
         ):
             if self._goal_age > s["patience"] or blocked:
                 self._given_up.add(self._goal)
+                self._version += 1
             self._goal = None
         if self._goal is None:
             self._goal_age = 0
