@@ -351,3 +351,59 @@ def test_isam2_by_cholesky_goes_on_by_qr_where_it_meets_an_indeterminate_system(
     )
     # dead reckoning's variance along the chain: the heading noise swings the far end
     assert qr.marginal_covariance(999)[2, 2] == pytest.approx(999 * 0.02**2, rel=1e-6)
+
+
+def test_relative_covariance_is_the_marginal_with_the_gauge_moved_to_its_first_pose():
+    """iSAM2's relative covariance of two poses (from their joint marginal, prior far off on
+    pose 0) against an independent answer: gtsam's batch Marginals of the same factors with
+    the prior moved onto the first pose of the pair, where that pose is known and the other's
+    marginal is the relative covariance itself. A loop closure correlates the two."""
+    import gtsam
+
+    rng = np.random.default_rng(3)
+    n = 8
+    steps = np.column_stack(
+        [np.full(n - 1, 0.5), rng.normal(0, 0.05, n - 1), rng.normal(0.3, 0.1, n - 1)]
+    )
+    poses = [np.zeros(3)]
+    for z in steps:
+        poses.append(geometry.compose(poses[-1], z))
+    sig_odo, sig_loop = np.array([0.05, 0.03, 0.02]), np.array([0.02, 0.02, 0.01])
+    loop_z = geometry.ominus(poses[7], poses[1])
+    isam = IncrementalOptimizer()
+    for k, p in enumerate(poses):
+        isam.add_variable(k, p)
+    isam.add_prior(0, poses[0], sigmas=(0.5, 0.5, 0.2))  # far off: the marginals are wide
+    for k, z in enumerate(steps):
+        isam.add_factor(k, k + 1, z, sigmas=sig_odo)
+    isam.add_factor(1, 7, loop_z, sigmas=sig_loop)
+    isam.update()
+
+    def pose2(p):
+        return gtsam.Pose2(float(p[0]), float(p[1]), float(p[2]))
+
+    for i, j in [(2, 5), (1, 7), (3, 3 + 3)]:
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        for k, p in enumerate(poses):
+            values.insert(k, pose2(p))
+        graph.add(
+            gtsam.PriorFactorPose2(i, pose2(poses[i]), gtsam.noiseModel.Isotropic.Sigma(3, 1e-7))
+        )
+        for k, z in enumerate(steps):
+            graph.add(
+                gtsam.BetweenFactorPose2(
+                    k, k + 1, pose2(z), gtsam.noiseModel.Diagonal.Sigmas(sig_odo)
+                )
+            )
+        graph.add(
+            gtsam.BetweenFactorPose2(
+                1, 7, pose2(loop_z), gtsam.noiseModel.Diagonal.Sigmas(sig_loop)
+            )
+        )
+        expected = gtsam.Marginals(graph, values).marginalCovariance(j)
+        got = isam.relative_covariance(i, j)
+        np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-10)
+        # the marginals' sum (their correlation ignored) is far wider
+        assert np.trace(isam.marginal_covariance(i) + isam.marginal_covariance(j)) > 10 * np.trace(
+            expected
+        )

@@ -650,3 +650,14 @@ class IncrementalOptimizer:
         """The 3 x 3 marginal covariance of ``key`` in gtsam's tangent order (x, y, theta),
         in the frame of the pose (gtsam's right-perturbation convention)."""
         return np.asarray(self._isam.marginalCovariance(int(key)))
+
+    def relative_covariance(self, i: int, j: int) -> np.ndarray:
+        """The 3 x 3 covariance of ``x_i^-1 x_j`` in ``j``'s frame (right perturbation), from
+        the joint marginal of the two poses: ``S_jj + A S_ii A^T - A S_ij - S_ji A^T`` with
+        ``A = Ad(x_j^-1 x_i)``, since ``d(x_i^-1 x_j) = d_j - A d_i`` to first order."""
+        joint = np.asarray(self._isam.jointMarginalCovariance([int(i), int(j)]).fullMatrix())
+        xi, xj = self._estimate.atPose2(int(i)), self._estimate.atPose2(int(j))
+        a = xi.between(xj).inverse().AdjointMap()
+        s_ii, s_ij, s_jj = joint[:3, :3], joint[:3, 3:], joint[3:, 3:]
+        out = s_jj + a @ s_ii @ a.T - a @ s_ij - s_ij.T @ a.T
+        return 0.5 * (out + out.T)

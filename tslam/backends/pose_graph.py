@@ -152,6 +152,12 @@ class Settings(pydantic.BaseModel):
         "window cannot be brought to overlap: not candidates (None: no such gate)",
     )
     max_candidates: int = pydantic.Field(3, ge=0, description="matches per keyframe")
+    relative_covariance: Literal["marginals", "joint"] = pydantic.Field(
+        "marginals",
+        description="the relative pose's covariance for the window and the innovation gate: "
+        "the smaller of the two marginals' sum (their correlation ignored) and the odometry's, "
+        "or exact from iSAM2's joint marginal of the two poses",
+    )
     search_sigmas: float = pydantic.Field(
         3.0, gt=0, description="search window, in sigmas of the relative pose's covariance"
     )
@@ -477,7 +483,12 @@ class PoseGraph:
 
     def _relative_covariance(self, j: int, k: int, xj, xk) -> np.ndarray:
         """Covariance of ``xk (-) xj`` in j's frame: the smaller (by trace) of the sum of the
-        two marginals (iSAM2, cross-correlation ignored) and the odometry's between them."""
+        two marginals (iSAM2, cross-correlation ignored) and the odometry's between them; or
+        (``relative_covariance="joint"``) iSAM2's own, from the two poses' joint marginal."""
+        if self.s.relative_covariance == "joint":
+            # gtsam's is in k's frame; x, y back into j's (the inverse of _to_k_frame's turn)
+            turn = geometry.ominus(xk, xj)[2]
+            return _to_k_frame(self.opt.relative_covariance(j, k), -turn)
         by_marginals = _relative_covariance(
             xj, xk, self._keyframe_at(j).covariance, self._keyframe_at(k).covariance
         )
