@@ -1,5 +1,5 @@
-# The tactile suite at its full breadth on shorter logs: tactile_suite.yaml's 5 worlds x 2
-# behaviours x 10 evaluation seeds = 100 logs, each of 500 whisks (about 11 simulated minutes)
+# The tactile suite at its full breadth on short logs: tactile_suite.yaml's 5 worlds x 2
+# behaviours x 10 evaluation seeds = 100 logs, each of 300 whisks (about 6.5 simulated minutes)
 # instead of 2857, every method on every log (dead reckoning, pf with one realisation, graph).
 # The largest run of the suite that fits this machine's share (2 cores shared by 7 jobs); zeta
 # at 30 min is undefined on logs this short (the leaderboard shows "-"). Run from the
@@ -9,7 +9,7 @@
 suite:
   worlds: [shrewbot-arena, cluttered-arena, l-room, hex-room, building]
   behaviours: [attention, exploration]
-  whisks: 500
+  whisks: 300
   tuning_seeds: [1, 2, 3]
   evaluation_seeds: [101, 102, 103, 104, 105, 106, 107, 108, 109, 110]
   run: evaluation
