@@ -313,11 +313,13 @@ def test_a_false_loop_inside_the_gate_waits_for_a_consistent_partner(monkeypatch
 
 
 # ------------------------------------------------- the verification gates at their thresholds
-def _matcher_reporting(score=1.0, overlap=1.0, ambiguity=0.0, runner_up=(1.0, 0.0, 0.0)):
+def _matcher_reporting(
+    score=1.0, overlap=1.0, ambiguity=0.0, runner_up=(1.0, 0.0, 0.0), sd_xy=0.05
+):
     """A stand-in matcher that returns the estimate's guess itself (innovation 0) with the
     given score, overlap and ambiguity, its runner-up peak ``runner_up`` away from the best
-    (x, y, theta; NaN: no runner-up), covariance diag(0.05^2, 0.05^2, 0.03^2)."""
-    cov = np.diag([0.05**2, 0.05**2, 0.03**2])
+    (x, y, theta; NaN: no runner-up), covariance diag(sd_xy^2, sd_xy^2, 0.03^2)."""
+    cov = np.diag([sd_xy**2, sd_xy**2, 0.03**2])
 
     def match(ref, contacts, guess, **kwargs):
         pose = np.asarray(guess, dtype=float).copy()
@@ -374,6 +376,12 @@ def _gated(monkeypatch, match, **settings):
             {"ambiguity": 0.9, "runner_up": (0.0, 0.0, 0.06)},
             {"ridge_chi2": 3.5},
             ("rejected", "ambiguity"),
+        ),
+        # exactly on the ridge gate: 0.5^2 / 0.25^2 = 4 in binary floating point too
+        (
+            {"ambiguity": 0.9, "runner_up": (0.5, 0.0, 0.0), "sd_xy": 0.25},
+            {"ridge_chi2": 4.0},
+            ("added", ""),
         ),
         # no runner-up at all: nothing to be confused with
         ({"ambiguity": 0.9, "runner_up": (np.nan,) * 3}, {}, ("added", "")),
@@ -601,3 +609,25 @@ def test_a_lone_loop_waits_consistency_window_keyframes_then_is_refused(monkeypa
     assert loops[0]["status"] == status, f"{extra} keyframes later"
     if status == "rejected":
         assert loops[0]["reason"] == "inconsistent"
+
+
+def test_the_cycle_gate_turns_each_loops_covariance_into_the_cycles_frame(monkeypatch):
+    """Two loops of one pair (0, 40), both a quarter turn, b 0.1 m further than a along j's
+    x, each with covariance diag(0.1^2, 0.05^2, 0.03^2) in its own (k) frame. Their cycle
+    a (+) b^-1 is (-0.1, 0, 0) in j's frame, where both covariances read diag(0.05^2, 0.1^2,
+    .) (k's x is j's y): chi-square 0.1^2 / (2 x 0.05^2) = 2, and no odometry between
+    (same ends). Unturned, either covariance would give 0.1^2 / (0.05^2 + 0.1^2) = 0.8."""
+    monkeypatch.setattr(pose_graph.sm, "match", _matcher_reporting(score=0.0))  # none added
+    steps = _out_and_back()
+    ctx = RunContext("whisker", np.zeros(3), len(steps), 1.0, SIGMA)
+    be, _ = make_backend("graph", {"loop_min_gap": 40}, ctx, np.random.default_rng(0))
+    for st in steps:
+        be.step(st)
+    information = np.linalg.inv(np.diag([0.1**2, 0.05**2, 0.03**2]))
+    quarter = math.pi / 2
+    a = pose_graph.Loop(0, 40, np.array([0.0, 0.0, quarter]), information, 1.0, 1.0, 0.0)
+    b = pose_graph.Loop(0, 40, np.array([0.1, 0.0, quarter]), information, 1.0, 1.0, 0.0)
+    be.s = be.s.model_copy(update={"consistency_chi2": 2.1})
+    assert be._consistent(a, b) and be._consistent(b, a)
+    be.s = be.s.model_copy(update={"consistency_chi2": 1.9})
+    assert not be._consistent(a, b) and not be._consistent(b, a)
