@@ -141,6 +141,45 @@ def test_circular_arena_leaves_the_turn_about_its_centre_exactly_unobserved():
     assert position[-1] < 0.1 and np.all(np.diff(position) < 0)
 
 
+def slide_variance_ratios(sigma):
+    """Along a straight wall (y = 0.1), 5 mm per whisk with odometry sigmas ``sigma``: the
+    graph's marginal variance of x (the slide along the wall), y and the heading over dead
+    reckoning's, every 50 whisks from whisk 100; and the loops added."""
+    rng = np.random.default_rng(4)
+    n = 201
+    truth = np.c_[0.005 * np.arange(n), np.zeros(n), np.zeros(n)]
+    x = np.arange(-0.3, 1.6, 0.004)
+    _, steps = exact_log(truth, np.c_[x, np.full(len(x), 0.1)], rng, sigma, 0.0, cone=1.2)
+    ctx = RunContext("whisker", truth[0], n, 1.0, sigma)
+    floor = {"min_odometry_sigma": (1e-7, 1e-7, 1e-7)}
+    be, _ = make_backend("graph", {"front_end": "map", **floor}, ctx, np.random.default_rng(0))
+    dead, _ = make_backend("graph", {"max_candidates": 0, **floor}, ctx, np.random.default_rng(0))
+    ratios = []
+    for s in steps:
+        be.step(s)
+        dead.step(s)
+        if s.index % 50 == 0 and s.index >= 100:
+            cov = be.opt.marginal_covariance(s.index)
+            cov_dr = dead.opt.marginal_covariance(s.index)
+            assert cov_dr[0, 0] == pytest.approx(s.index * sigma[0] ** 2, rel=0.01)
+            ratios.append(np.diag(cov) / np.diag(cov_dr))
+    return np.array(ratios), be.diagnostics()["loops_added"]
+
+
+def test_straight_wall_leaves_the_slide_along_it_exactly_unobserved():
+    """With the heading and the offset from the wall known almost exactly, the slide along the
+    wall keeps dead reckoning's variance within 1e-4; with 2 mm / 4 mrad of noise per whisk
+    within 1 % (the estimate's robot is not exactly parallel to the wall it estimates), while
+    the distance to the wall is observed (its variance well below dead reckoning's)."""
+    ratios, loops = slide_variance_ratios(np.array([0.002, 1e-5, 1e-5]))
+    assert loops > 20
+    np.testing.assert_allclose(ratios[:, 0], 1.0, atol=1e-4)
+    ratios, loops = slide_variance_ratios(SIGMA)
+    assert loops > 20
+    np.testing.assert_allclose(ratios[:, 0], 1.0, atol=0.01)
+    assert np.all(ratios[:, 1] < 0.6)
+
+
 def test_observed_information_drops_exactly_the_blind_direction():
     # contacts on a straight wall y = 0.1 (normal along y): the slide along x is blind
     pts = np.c_[np.linspace(-0.1, 0.1, 21), np.full(21, 0.1)]
