@@ -369,7 +369,7 @@ def _logs(rows) -> list[str]:
 
 
 #: Sweep files outside benchmarks/experiments/.
-SPECS = {"suite": "benchmarks/sweeps/tactile_suite.yaml"}
+SPECS = {"suite": "benchmarks/sweeps/tactile_suite_short.yaml"}
 
 
 def spec_path(name: str) -> Path:
@@ -457,7 +457,12 @@ def section_localisation(data_root: Path, img: Path) -> str:
             f"**Against the paper.** The paper's filter error rose from 15 mm to 37 mm while its "
             f"input's rose from 170 mm to 1260 mm (lambda 0.1 to 1), tracking held in 100 of "
             f"100 trials. Here on {log}: {1e3 * e_lo:.0f} mm to {1e3 * e_hi:.0f} mm against "
-            f"{1e3 * i_lo:.0f} mm to {1e3 * i_hi:.0f} mm, lost in {_lost(mine)} runs."
+            f"{1e3 * i_lo:.0f} mm to {1e3 * i_hi:.0f} mm; "
+            + (
+                f"lost in {_lost(mine)} runs."
+                if _lost(mine) != "-"
+                else "losses not counted (the stored runs predate the metric)."
+            )
         )
         parts.append("")
     parts += [_provenance("localisation", data_root), ""]
@@ -756,6 +761,34 @@ def _page_path(path: Path) -> str:
         return path.as_posix()
 
 
+SWEEP_SCALING = REPO / "benchmarks" / "results" / "bench_sweep.json"
+
+
+def suite_time(records: list[dict], workers: int = 32) -> str:
+    """How long the stored runs took here and would take on ``workers`` workers: the sum of the
+    runs' own times over ``workers`` at the per-worker efficiency measured by
+    ``benchmarks/bench_sweep.py`` (1 vs 2 workers), never less than the longest run."""
+    own = [r["wall_s"] for r in records if _finite(r.get("wall_s"))]
+    if not own:
+        return ""
+    spans = [
+        (r["started"], r["finished"]) for r in records if r.get("started") and r.get("finished")
+    ]
+    span = max(f for _, f in spans) - min(s for s, _ in spans) if spans else math.nan
+    efficiency = 1.0
+    if SWEEP_SCALING.exists():
+        efficiency = json.loads(SWEEP_SCALING.read_text())["speedup"] / 2.0
+    projected = max(sum(own) / (workers * efficiency), max(own))
+    return (
+        f"**Time.** {len(own)} runs, {sum(own) / 60:.1f} min of run time in all (the longest "
+        f"{max(own):.0f} s), {span / 60:.1f} min from the first start to the last finish here. On a "
+        f"{workers}-worker Dask cluster at the per-worker efficiency measured on this machine "
+        f"({efficiency:.2f}, `benchmarks/results/bench_sweep.json`) the runs would take about "
+        f"{projected / 60:.1f} min, after the logs are simulated (the sweep makes them first, "
+        "one after the other, in the client)."
+    )
+
+
 def section_suite(data_root: Path, img: Path) -> str:
     """The tactile rows over many logs: the stored suite's leaderboard and its figure."""
     from tslam.report import leaderboard
@@ -776,7 +809,8 @@ def section_suite(data_root: Path, img: Path) -> str:
     parts = [
         "## The tactile benchmark: every world, behaviour and log (the leaderboard)",
         "",
-        f"{len(logs)} simulated logs ({len(worlds)} worlds x behaviours, "
+        f"{len(logs)} simulated logs ({len({w for w, _ in worlds})} worlds x "
+        f"{len({b for _, b in worlds})} behaviours, "
         f"{len({log.partition('@')[2] for log in logs})} evaluation seeds each), "
         f"{', '.join(methods)} on every log at lambda = "
         f"{', '.join(f'{v:g}' for v in spec.get('grid', {}).get('noise_level', [1.0]))}. "
@@ -795,6 +829,8 @@ def section_suite(data_root: Path, img: Path) -> str:
         "### Per world",
         "",
         format_table(*tables["per_world"], "md", leaderboard.NUMERIC),
+        "",
+        suite_time(records),
         "",
         _provenance("suite", data_root),
         "",
@@ -826,7 +862,7 @@ def section_scale(path: Path = SCALE) -> str:
                 ]
             )
     whole = [
-        f"`{k}`: {r[k]['total_cpu_s']:.0f} CPU s for the whole log, peak RSS "
+        f"`{k}`: {r[k]['total_cpu_s']:.0f} CPU s for {r[k]['n_whisks']} whisks, peak RSS "
         f"{r[k]['peak_rss_mb']:.0f} MiB, Omega {fmt(r[k]['metrics']['omega'])}, largest error "
         f"{fmt(r[k]['metrics']['error_max_m'])} m"
         for k in ("pf", "graph")
@@ -835,8 +871,13 @@ def section_scale(path: Path = SCALE) -> str:
     parts = [
         "## Scale: a 10-hour log in the building",
         "",
-        f"`{r['log']}` ({r['whisks_per_hour']} whisks an hour), simulated in "
-        f"{r['simulate']['cpu_s']:.0f} CPU s. CPU time per whisk of `step()` over the hour "
+        f"`{r['log']}` ({r['whisks_per_hour']} whisks an hour"
+        + (
+            ", simulated beforehand and given as a file"
+            if r["simulate"].get("given")
+            else f", simulated in {r['simulate']['cpu_s']:.0f} CPU s"
+        )
+        + "). CPU time per whisk of `step()` over the hour "
         "before each mark (one core, on a machine shared with other jobs), and for `pf` "
         "(N_P = 100, a 10 m x 10 m map) its map storage at the mark.",
         "",
