@@ -37,6 +37,7 @@ _ROWS = [
     ("E_m", "E (median abs. error) [m]", "{:.4f}"),
     ("E_in_m", "E_in (input's) [m]", "{:.4f}"),
     ("omega_last", "omega at the last step", "{:.3f}"),
+    ("error_max_m", "largest unaligned error [m] (lost if > 0.3)", "{:.3f}"),
     ("nees_median", "NEES median (3 if consistent)", "{:.2f}"),
     ("nees_outside_999", "truth outside its own 99.9 % region", "{:.3f}"),
     ("relations_n", "relations used", "{:d}"),
