@@ -93,11 +93,13 @@ def test_graph_closes_the_corridor_loop_within_five_centimetres(building):
 def test_the_search_window_follows_the_uncertainty_of_raw_odometry(building):
     """On raw odometry (no scan matching) the robot comes back 2 m and 15 degrees off: a
     window sized from the estimate's covariance finds the loop, the old one clipped at 0.6 m
-    and 0.2 rad cannot."""
+    and 0.2 rad cannot. Scored over the whole source (``match_region="all"``): over only what
+    the reference observed, a corridor's runner-up one slide along nearly ties the best, and
+    raw odometry (5 cm a step) is too loose for another loop to single the best out."""
     truth = building[2]
     dead_reckoning = carmen.read_carmen(building[0]).odom_pose
     lap = 0.75 * len(truth) / 1.25
-    raw = {"odometry_source": "odometry"}
+    raw = {"odometry_source": "odometry", "match_region": "all", "ambiguous_loops": "refuse"}
     wide, poses = run_graph(*building[:2], **raw)
     loops = loop_errors(wide, truth)
     assert np.any(loops[:, 0] > lap)
@@ -126,18 +128,15 @@ def test_a_look_alike_corridor_gives_no_false_loop(look_alike, odometry_source):
 
 def test_a_loop_whose_matches_all_nearly_tie_is_closed_where_they_agree(irregular):
     """Doors at random along a 30 m square: on the way back every match's runner-up nearly
-    ties its best, so refusing every ambiguous match closes nothing. Scored over what the
-    reference observed and held until another keyframe's loop agrees with its best peak and
-    with no other pairing of peaks, the true ones are added, each within 5 cm, and the path
-    straightens. (Not the packaged settings: on Intel the same two added false loops,
-    docs/experiments.md.)"""
+    ties its best, so refusing every ambiguous match closes nothing. Held until another
+    keyframe's loop agrees with its best peak and with no other pairing of peaks (the
+    packaged rule), the true ones are added, each within 5 cm, and the path straightens."""
     log_path, rel_path, truth = irregular
     lap = 0.75 * len(truth) / 1.15
-    observed = {"match_region": "observed", "observed_radius_m": 0.3}
-    refused, refused_poses = run_graph(log_path, rel_path, **observed)
+    refused, refused_poses = run_graph(log_path, rel_path, ambiguous_loops="refuse")
     assert not [lp for lp in refused.loops() if lp.status == "added"]
     assert sum(lp.reason == "ambiguity" for lp in refused.loops()) >= 3
-    grouped, poses = run_graph(log_path, rel_path, **observed, ambiguous_loops="group")
+    grouped, poses = run_graph(log_path, rel_path)
     loops = loop_errors(grouped, truth)
     assert len(loops) >= 3 and np.any(loops[:, 0] > lap)
     assert np.all(loops[:, 1] < 0.05) and np.all(loops[:, 2] < 0.01)

@@ -65,6 +65,8 @@ backends:
   # on a 10 cm likelihood field. The search window is 3 sigma of the relative pose's own
   # covariance; its bounds (0.1-4 m, 0.03-0.5 rad) only bound the work of one search, so that
   # a loop back after metres and tens of degrees of drift is still searched whole.
+  # Chosen on Intel and the synthetic buildings of tests/test_laser_loops.py; MIT CSAIL and the
+  # Freiburg clinic only check them (docs/real_data.md).
   graph:
     odometry_source: scan-match
     keyframe_interval: 40
@@ -90,5 +92,16 @@ backends:
     distinct_theta: 0.2
     min_score: 0.3
     min_overlap: 0.4
+    # The relative pose's covariance from iSAM2's joint marginal of the two poses: the window
+    # and the innovation gate as wide as the estimate is unsure, not the marginals' sum.
+    relative_covariance: joint
+    # A match is scored over what the reference observed (its contacts and the free points
+    # along its beams, laid 0.3 m apart by the front-end: free_spacing_m), so that a source
+    # seeing round a corner the reference never saw is not pulled along the corridor into it.
+    match_region: observed
+    observed_radius_m: 0.3
+    # Corridors make a match's runner-up nearly tie its best: such a match is held until
+    # another keyframe's loop agrees with its best peak and with no other pairing of peaks.
+    ambiguous_loops: group
     map_extent_m: null
     map_resolution_m: 0.05
