@@ -3,6 +3,12 @@
     .venv/bin/python benchmarks/bench_scale.py                  # simulate (cached), pf, graph
     .venv/bin/python benchmarks/bench_scale.py --methods pf     # one back-end
     .venv/bin/python benchmarks/bench_scale.py --hours 1        # a quick look (hour marks <= 1)
+    .venv/bin/python benchmarks/bench_scale.py --cpu-cap 330 --log FILE.npz  # as stored here
+    .venv/bin/python benchmarks/bench_scale.py --report         # the report again, from the JSON
+
+The stored figures were made by the fourth line on the log the first would simulate (made
+beforehand: 370 CPU s before exploration remembered its exhausted searches), with ``graph``
+stopped at 330 CPU s of steps (the target is the whole log in 300).
 
 The log is ``sim:building:exploration:WHISKS@SEED``: the building world (9 m x 8 m, five rooms
 and a corridor), the exploration behaviour, 2770 whisks an hour (the paper's 2857 whisks in 62
