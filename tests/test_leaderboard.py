@@ -111,3 +111,36 @@ def test_the_command_writes_the_same_bytes_twice_in_every_format(tmp_path, capsy
     assert png.read_bytes()[:4] == b"\x89PNG"
     assert "ms/whisk" not in capsys.readouterr().out
     assert cli.main(["leaderboard", str(tmp_path / "none")]) != 0
+
+
+def test_a_suite_run_twice_gives_byte_identical_tables(tmp_path, monkeypatch):
+    """Determinism end to end: the logs simulated afresh (each run its own cache), every method
+    run again, and the leaderboard without its timings is the same bytes."""
+    suite = tmp_path / "suite.yaml"
+    suite.write_text(
+        "suite:\n"
+        "  worlds: [l-room, building]\n"
+        "  behaviours: [exploration]\n"
+        "  whisks: 40\n"
+        "  tuning_seeds: [1]\n"
+        "  evaluation_seeds: [101, 102]\n"
+        "methods: [dead-reckoning, pf, graph]\n"
+        "settings:\n"
+        "  pf: {n_particles: 20, extent_m: 10.0}\n"
+        "realisations: 1\n"
+        "seed: 7\n"
+    )
+    boards = []
+    for name in ("a", "b"):
+        monkeypatch.setenv("TSLAM_CACHE", str(tmp_path / f"cache-{name}"))
+        out = tmp_path / name
+        args = ["bench", str(suite), "--out", str(out), "--workers", "1", "--quiet"]
+        assert cli.main(args) == 0
+        board = tmp_path / f"{name}.md"
+        args = ["leaderboard", str(out), "--no-timing", "--out", str(board)]
+        assert cli.main(args) == 0
+        boards.append(board.read_bytes())
+    assert boards[0] == boards[1]
+    text = boards[0].decode()
+    assert "| building | exploration | pf | online | 2 | 0 |" in text
+    assert "| l-room | exploration | graph | smoothed | 2 | 0 |" in text
