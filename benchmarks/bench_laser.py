@@ -44,7 +44,6 @@ ONE_THREAD = dict(
     OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1", NUMBA_NUM_THREADS="1"
 )
 #: Methods of this benchmark that are not built-in names.
-ALIASES = {"scan-matching": "tslam.backends.scan_matching:ScanMatching"}
 #: Published figures on the Intel log (absolute translational error, m, mean and std), and
 #: figures measured on this machine by the people who set the issue.
 REFERENCES = {
@@ -79,7 +78,7 @@ def run_one(log, method, out, relations=None, config=None, max_steps=None, seed=
     src = open_laser_source(log, relations, config, max_steps)
     settings = cfg.backend_settings(method)
     cpu0 = time.process_time()
-    result = run.run(src, ALIASES.get(method, method), settings, seed=seed, progress=progress)
+    result = run.run(src, method, settings, seed=seed, progress=progress)
     # CPU seconds of the run (steps, smoothing, scoring): less inflated by other jobs than
     # the wall-clock total_s on a shared machine
     result.timing["cpu_s"] = time.process_time() - cpu0

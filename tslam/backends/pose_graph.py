@@ -253,6 +253,24 @@ class Settings(pydantic.BaseModel):
     )
     prior_count: float = pydantic.Field(1.0, gt=0, description="pseudo-observations per cell")
 
+    def search_options(self, search_xy: float, search_theta: float, region=None):
+        """The correlative search of a window with these settings (``region``: this
+        back-end's ``match_region`` unless given)."""
+        return sm.SearchOptions(
+            search_xy=search_xy,
+            search_theta=search_theta,
+            free_weight=self.free_weight,
+            levels=self.search_levels,
+            distinct_xy=self.distinct_xy_m,
+            distinct_theta=self.distinct_theta,
+            region=self.match_region if region is None else region,
+            min_observed=self.min_observed_fraction,
+        )
+
+    def early_reject_score(self, min_score: float) -> float | None:
+        """The search score below which a match stops early (``early_reject_margin``)."""
+        return None if self.early_reject_margin is None else min_score - self.early_reject_margin
+
 
 @dataclass
 class Keyframe:
@@ -542,16 +560,7 @@ class PoseGraph:
             kf.contacts,
             guess,
             free_points=kf.free,
-            search=sm.SearchOptions(
-                search_xy=search_xy,
-                search_theta=search_th,
-                free_weight=s.free_weight,
-                levels=s.search_levels,
-                distinct_xy=s.distinct_xy_m,
-                distinct_theta=s.distinct_theta,
-                region=s.match_region,
-                min_observed=s.min_observed_fraction,
-            ),
+            search=s.search_options(search_xy, search_th),
             icp_options=sm.IcpOptions(method=s.icp_method, max_distance=s.icp_max_distance_m),
             information=sm.InformationOptions(
                 method=s.match_covariance,
@@ -561,9 +570,7 @@ class PoseGraph:
                 independent_points=s.independent_points,
             ),
             overlap_distance=s.overlap_distance_m,
-            min_search_score=None
-            if s.early_reject_margin is None
-            else s.min_score - s.early_reject_margin,
+            min_search_score=s.early_reject_score(s.min_score),
         )
         self._timers.match_s += time.perf_counter() - t0
         self._timers.n_matches += 1

@@ -303,23 +303,14 @@ class MapFrontEnd:
             kf.contacts,
             here,
             free_points=kf.free,
-            search=sm.SearchOptions(
-                search_xy=search_xy,
-                search_theta=search_th,
-                free_weight=gs.free_weight,
-                levels=gs.search_levels,
-                distinct_xy=gs.distinct_xy_m,
-                distinct_theta=gs.distinct_theta,
-            ),
+            search=gs.search_options(search_xy, search_th, region="all"),
             icp_options=sm.IcpOptions(
                 method=gs.icp_method if s.search_icp else "none",
                 max_distance=gs.icp_max_distance_m,
             ),
             information=sm.InformationOptions(method="hessian"),
             overlap_distance=gs.overlap_distance_m,
-            min_search_score=None
-            if gs.early_reject_margin is None
-            else s.min_score - gs.early_reject_margin,
+            min_search_score=gs.early_reject_score(s.min_score),
         )
         self.n_map_matches += 1
         g._timers.n_matches += 1
