@@ -60,7 +60,14 @@ def _run(monkeypatch, alias, **settings):
     ctx = RunContext("whisker", np.zeros(3), len(steps), 1.0, SIGMA)
     be, _ = make_backend(
         "graph",
-        {"loop_min_gap": 40, "near_m": 0.3, "max_candidates": 1, **settings},
+        # the submaps front-end's rule (its sm.match is replaced; front_end=map has its own)
+        {
+            "front_end": "submaps",
+            "loop_min_gap": 40,
+            "near_m": 0.3,
+            "max_candidates": 1,
+            **settings,
+        },
         ctx,
         np.random.default_rng(0),
     )

@@ -230,6 +230,9 @@ def test_the_odometry_fit_recovers_a_known_gain_and_sigma_exactly():
 
 # ---------------------------------------------------------------- the pose graph's loop gates
 SIGMA = np.array([1e-4, 1e-4, 1e-4])  # the floor: the estimate's relative covariance is ~1e-7
+# These gates are the submaps front-end's (the stand-in matchers replace its sm.match); the
+# touch default, front_end=map, has gates of its own (tests/test_touch_front_end.py).
+SUBMAPS = {"front_end": "submaps"}
 
 
 def _out_and_back():
@@ -268,7 +271,9 @@ def _run_graph(monkeypatch, offset, **settings):
     monkeypatch.setattr(pose_graph.sm, "match", _matcher(offset))
     steps = _out_and_back()
     ctx = RunContext("whisker", np.zeros(3), len(steps), 1.0, SIGMA)
-    be, _ = make_backend("graph", {"loop_min_gap": 40, **settings}, ctx, np.random.default_rng(0))
+    be, _ = make_backend(
+        "graph", {**SUBMAPS, "loop_min_gap": 40, **settings}, ctx, np.random.default_rng(0)
+    )
     for st in steps:
         be.step(st)
     smoothed = be.smoothed()
@@ -339,7 +344,7 @@ def _gated(monkeypatch, match, **settings):
     steps = _out_and_back()
     ctx = RunContext("whisker", np.zeros(3), len(steps), 1.0, SIGMA)
     be, _ = make_backend(
-        "graph", {"loop_min_gap": 40, "consistency": "none", **settings}, ctx,
+        "graph", {**SUBMAPS, "loop_min_gap": 40, "consistency": "none", **settings}, ctx,
         np.random.default_rng(0),
     )  # fmt: skip
     for st in steps:
@@ -532,7 +537,7 @@ def test_the_pairwise_consistency_gate_at_a_known_chi_square(monkeypatch, thresh
     steps = _out_back_and_on()
     ctx = RunContext("whisker", np.zeros(3), len(steps), 1.0, SIGMA)
     # found one keyframe apart (9th and 10th), inside a window of one
-    settings = {"loop_min_gap": 40, "near_m": 0.06, "consistency_chi2": threshold,
+    settings = {**SUBMAPS, "loop_min_gap": 40, "near_m": 0.06, "consistency_chi2": threshold,
                 "consistency_window": 1}  # fmt: skip
     be, _ = make_backend("graph", settings, ctx, np.random.default_rng(0))
     for st in steps:
@@ -600,7 +605,7 @@ def test_a_lone_loop_waits_consistency_window_keyframes_then_is_refused(monkeypa
         odo = np.array([0.05, 0.0, 0.0])
         steps.append(Step(i, float(i), odo, SIGMA, contacts=rng.uniform(-0.2, 0.2, (25, 2))))
     ctx = RunContext("whisker", np.zeros(3), len(steps), 1.0, SIGMA)
-    settings = {"loop_min_gap": 40, "near_m": 0.06, "consistency_window": 2}
+    settings = {**SUBMAPS, "loop_min_gap": 40, "near_m": 0.06, "consistency_window": 2}
     be, _ = make_backend("graph", settings, ctx, np.random.default_rng(0))
     for st in steps:
         be.step(st)
@@ -620,7 +625,7 @@ def test_the_cycle_gate_turns_each_loops_covariance_into_the_cycles_frame(monkey
     monkeypatch.setattr(pose_graph.sm, "match", _matcher_reporting(score=0.0))  # none added
     steps = _out_and_back()
     ctx = RunContext("whisker", np.zeros(3), len(steps), 1.0, SIGMA)
-    be, _ = make_backend("graph", {"loop_min_gap": 40}, ctx, np.random.default_rng(0))
+    be, _ = make_backend("graph", {**SUBMAPS, "loop_min_gap": 40}, ctx, np.random.default_rng(0))
     for st in steps:
         be.step(st)
     information = np.linalg.inv(np.diag([0.1**2, 0.05**2, 0.03**2]))

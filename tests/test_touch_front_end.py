@@ -107,7 +107,8 @@ def turn_variance_ratios(sigma):
     ctx = RunContext("whisker", truth[0], n, 1.0, sigma)
     floor = {"min_odometry_sigma": (1e-7, 1e-7, 1e-7)}
     be, _ = make_backend("graph", {"front_end": "map", **floor}, ctx, np.random.default_rng(0))
-    dead, _ = make_backend("graph", {"max_candidates": 0, **floor}, ctx, np.random.default_rng(0))
+    no_loops = {"front_end": "submaps", "max_candidates": 0}  # the bare odometry chain
+    dead, _ = make_backend("graph", {**no_loops, **floor}, ctx, np.random.default_rng(0))
     turn, position = [], []
     for s in steps:
         be.step(s)
@@ -153,7 +154,8 @@ def slide_variance_ratios(sigma):
     ctx = RunContext("whisker", truth[0], n, 1.0, sigma)
     floor = {"min_odometry_sigma": (1e-7, 1e-7, 1e-7)}
     be, _ = make_backend("graph", {"front_end": "map", **floor}, ctx, np.random.default_rng(0))
-    dead, _ = make_backend("graph", {"max_candidates": 0, **floor}, ctx, np.random.default_rng(0))
+    no_loops = {"front_end": "submaps", "max_candidates": 0}  # the bare odometry chain
+    dead, _ = make_backend("graph", {**no_loops, **floor}, ctx, np.random.default_rng(0))
     ratios = []
     for s in steps:
         be.step(s)

@@ -96,7 +96,7 @@ class Settings(pydantic.BaseModel):
         (1e-4, 1e-4, 1e-4), description="floor of the odometry factors' sigmas (m, m, rad)"
     )
     front_end: Literal["submaps", "map"] = pydantic.Field(
-        "submaps",
+        "map",
         description="loop closures between keyframe submaps (candidates, matching, "
         "verification below), or of each keyframe against the map of every older contact "
         "with degeneracy-aware information (tslam.backends.touch_map, map_matching)",
@@ -348,6 +348,7 @@ class PoseGraph:
         self._estimate_keys = np.zeros(0, dtype=np.int64)
         self._estimate = np.zeros((0, 3))
         self._smoothed: np.ndarray | None = None
+        self._final_estimate: np.ndarray | None = None  # where every batch solve starts
         self._smoother_info: dict = {}
         self._timers = _Timers()
         self._map_front_end = None
@@ -729,10 +730,7 @@ class PoseGraph:
         if self._smoothed is not None:
             return self._smoothed
         t0 = time.perf_counter()
-        self.opt.update()
-        n = len(self._dr)
-        keys = np.arange(n)
-        initial = self._estimates(keys)
+        initial = self._smoothing_start()
         want = ("added",) if self.s.smoother_loops == "added" else ("added", "pending")
         used = [
             lp
@@ -784,9 +782,20 @@ class PoseGraph:
         and ``loops`` instead of the ones the back-end added, ``(N, 3)``: any :class:`Loop` s,
         e.g. the added ones with another ``z`` or ``information``. For ablations (what would
         truer loops give? ``benchmarks/bench_loop_oracle.py``); no pruning, and the back-end's
-        own state and outputs are left as they were."""
-        self.opt.update()
-        return self._solve(self._estimates(np.arange(len(self._dr))), list(loops))[1]
+        own state and outputs are left as they were. It starts from where :meth:`smoothed`
+        does, so the added loops give its output exactly (with either front-end)."""
+        return self._solve(self._smoothing_start(), list(loops))[1]
+
+    def _smoothing_start(self) -> np.ndarray:
+        """iSAM2's estimate of every step after the last one, ``(N, 3)``: the batch solves'
+        start. Read once per step count: an iSAM2 update with nothing new may still
+        relinearise and move it, and the smoother's flat directions (the map front-end's blind
+        ones) then stop it a little elsewhere (1e-7 m)."""
+        n = len(self._dr)
+        if self._final_estimate is None or len(self._final_estimate) != n:
+            self.opt.update()
+            self._final_estimate = self._estimates(np.arange(n))
+        return self._final_estimate
 
     def _solve(self, initial, loops):
         """One batch solve from ``initial`` over the odometry and ``loops`` with the

@@ -68,6 +68,8 @@ backends:
   # Chosen on Intel and the synthetic buildings of tests/test_laser_loops.py; MIT CSAIL and the
   # Freiburg clinic only check them (docs/real_data.md).
   graph:
+    # Loop closures between keyframe submaps (the touch default, map, is for whisker logs).
+    front_end: submaps
     odometry_source: scan-match
     keyframe_interval: 40
     submap_steps: 40
