@@ -80,6 +80,18 @@ setup() {
         "$VENV/bin/python" -m pip install -q -c constraints.txt -e ".[dev,view]"
         echo "$want" > "$stamp"
     fi
+    # numba compiles each kernel on its first call (about 15 s of CPU): here, once per change of
+    # the sources, rather than in the first run (tslam/warm_up.py).
+    warm="$VENV/.tslam-warm"
+    sources=$(find tslam -name '*.py' -print0 | LC_ALL=C sort -z | xargs -0 cat | sha256sum | cut -d' ' -f1)
+    if [ ! -f "$warm" ] || [ "$(cat "$warm")" != "$sources" ]; then
+        echo "run.sh: compiling the numba kernels (once per change of the sources)" >&2
+        if "$VENV/bin/python" -m tslam.warm_up >/dev/null; then
+            echo "$sources" > "$warm"
+        else
+            echo "run.sh: the warm-up failed; runs will compile the kernels on first use" >&2
+        fi
+    fi
 }
 
 # Sourcing run.sh (the tests do) defines the functions above and runs nothing.

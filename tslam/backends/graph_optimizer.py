@@ -541,6 +541,10 @@ class PoseGraphOptimizer:
         return rows[:, 0], rows[:, 1:], np.array(self._g.measurements).reshape(-1, 3)
 
 
+# Below this many keys, estimates() retracts each pose alone rather than every pose of the graph.
+_FEW_KEYS = 256
+
+
 class IncrementalOptimizer:
     """An online 2-D pose graph on iSAM2 (Kaess et al. 2012).
 
@@ -568,7 +572,8 @@ class IncrementalOptimizer:
         self._isam = self._make_isam(factorization)
         self._history = _gtsam().NonlinearFactorGraph()  # every factor sent, in order
         self._new = _Graph()
-        self._estimate = None
+        self._estimate = None  # every pose, computed on demand: most updates need only a few
+        self._updated = False
         self._n_factors = 0
 
     def _make_isam(self, factorization: str):
@@ -616,16 +621,26 @@ class IncrementalOptimizer:
         for _ in range(extra_iterations):
             self._isam.update()
         self._new = _Graph()
-        self._estimate = self._isam.calculateEstimate()
+        self._estimate, self._updated = None, True
+
+    def _full_estimate(self):
+        if self._estimate is None:
+            self._estimate = self._isam.calculateEstimate()
+        return self._estimate
 
     def _rebuild_with_qr(self) -> None:
-        """A fresh iSAM2 by QR over every factor so far and the new ones, from the last
-        estimate (factor indices stay as they were: the factors go in in the same order)."""
+        """A fresh iSAM2 by QR over every factor so far and the new ones, from the failed
+        update's linearisation point (the last estimate, but for the latest relinearisation
+        step), so that no update has to extract every pose in case one fails. Factor indices
+        stay as they were: the factors go in in the same order."""
         log.warning("iSAM2 by Cholesky met an indeterminate system; going on by QR")
         gtsam = _gtsam()
         values = gtsam.Values()
-        if self._estimate is not None:
-            values.insert(self._estimate)
+        if self._updated:  # from the failed update's linearisation point (its new keys aside)
+            before = self._isam.getLinearizationPoint()
+            for key in before.keys():
+                if not self._new.values.exists(key):
+                    values.insert(key, before.atPose2(key))
         values.insert(self._new.values)
         graph = gtsam.NonlinearFactorGraph()
         graph.push_back(self._history)
@@ -640,11 +655,13 @@ class IncrementalOptimizer:
 
     def estimates(self, keys=None) -> np.ndarray:
         """Poses ``(N, 3)`` of ``keys`` (default: every key, sorted) after the last update."""
-        if self._estimate is None:
+        if not self._updated:
             raise TslamError("no estimate yet: call update() first")
         if keys is None:  # every key, sorted: gtsam's own extraction (fast)
-            return np.asarray(_gtsam().utilities.extractPose2(self._estimate)).reshape(-1, 3)
-        return _values_to_array(self._estimate, keys)
+            return np.asarray(_gtsam().utilities.extractPose2(self._full_estimate())).reshape(-1, 3)
+        if self._estimate is None and len(keys) <= _FEW_KEYS:
+            return np.array([self.estimate(k) for k in keys], dtype=float).reshape(-1, 3)
+        return _values_to_array(self._full_estimate(), keys)
 
     def marginal_covariance(self, key: int) -> np.ndarray:
         """The 3 x 3 marginal covariance of ``key`` in gtsam's tangent order (x, y, theta),
@@ -656,7 +673,10 @@ class IncrementalOptimizer:
         the joint marginal of the two poses: ``S_jj + A S_ii A^T - A S_ij - S_ji A^T`` with
         ``A = Ad(x_j^-1 x_i)``, since ``d(x_i^-1 x_j) = d_j - A d_i`` to first order."""
         joint = np.asarray(self._isam.jointMarginalCovariance([int(i), int(j)]).fullMatrix())
-        xi, xj = self._estimate.atPose2(int(i)), self._estimate.atPose2(int(j))
+        xi, xj = (
+            self._isam.calculateEstimatePose2(int(i)),
+            self._isam.calculateEstimatePose2(int(j)),
+        )
         a = xi.between(xj).inverse().AdjointMap()
         s_ii, s_ij, s_jj = joint[:3, :3], joint[:3, 3:], joint[3:, 3:]
         out = s_jj + a @ s_ii @ a.T - a @ s_ij - s_ij.T @ a.T
