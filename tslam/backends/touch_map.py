@@ -38,6 +38,7 @@ The back-end never reads the true geometry.
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -101,6 +102,11 @@ class MapSettings(pydantic.BaseModel):
     innovation_probability: float = pydantic.Field(0.999, gt=0, lt=1)
 
 
+@functools.lru_cache(maxsize=16)
+def _chi2_quantile(probability: float, dof: int) -> float:
+    return float(stats.chi2.ppf(probability, dof))
+
+
 def _perp(points) -> np.ndarray:
     return np.column_stack([-points[:, 1], points[:, 0]])
 
@@ -136,9 +142,11 @@ def voxel_map(points, owner, cell: float):
     owned by its oldest whisk (the pass a return should close on)."""
     if len(points) == 0:
         return points, owner
-    key = np.floor(points / cell).astype(np.int64)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    cells = np.floor(points / cell).astype(np.int64)
+    cells -= cells.min(axis=0)
+    # one integer per cell, ordered as the rows (x, then y) are: np.unique of rows, faster
+    key = cells[:, 0] * (cells[:, 1].max() + 1) + cells[:, 1]
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
     count = np.bincount(inverse)
     mean = np.column_stack([np.bincount(inverse, points[:, a]) / count for a in range(2)])
     oldest = np.full(len(first), np.iinfo(np.int64).max)
@@ -152,7 +160,8 @@ def map_normals(points, tree, radius: float, neighbours: int):
     (minor variance above a quarter of the major). And each one's spread across its line
     ``(M,)`` (root-mean-square distance of the neighbours to it, m): the map's local noise."""
     k = min(neighbours, len(points))
-    d, idx = tree.query(points, k=k)
+    # only those within the radius count: the tree need not look farther (d inf beyond)
+    d, idx = tree.query(points, k=k, distance_upper_bound=radius * (1 + 1e-9))
     d, idx = d.reshape(len(points), k), idx.reshape(len(points), k)
     w = (d <= radius).astype(float)
     nb = points[np.minimum(idx, len(points) - 1)]
@@ -226,7 +235,7 @@ class MapFrontEnd:
         for part in (recent, ~recent):
             w, o = voxel_map(world[part], owner[part], s.map_voxel_m)
             if len(w) >= s.min_map_points:
-                loops += self._match(kf, here, w, o)
+                loops += self._match(kf, here, w, o, poses)
         g._timers.match_s += time.perf_counter() - t0
         added = False
         for loop in loops:
@@ -259,12 +268,11 @@ class MapFrontEnd:
         )
         return world, owner
 
-    def _window(self, n: int, here, owner):
-        """Search half-widths from the estimate's uncertainty relative to the map's median
-        whisk."""
+    def _window(self, n: int, here, j: int, poses):
+        """Search half-widths from the estimate's uncertainty relative to keyframe ``j`` (at the
+        map's median whisk)."""
         g, gs = self.graph, self.graph.s
-        j = self._anchor_step(int(np.median(owner)))
-        cov = g._relative_covariance(j, n, g.opt.estimate(j), here)
+        cov = g._relative_covariance(j, n, poses[j], here)
         sxy = float(np.sqrt(np.max(np.linalg.eigvalsh(cov[:2, :2]))))
         xy = float(np.clip(gs.search_sigmas * sxy, gs.search_xy_min_m, gs.search_xy_max_m))
         th = float(
@@ -277,7 +285,10 @@ class MapFrontEnd:
         k = self.graph.s.keyframe_interval
         return (step // k) * k
 
-    def _match(self, kf, here, world, owner):
+    def _match(self, kf, here, world, owner, poses):
+        """Match ``kf`` (estimated at ``here``) against the map ``world`` (whisks ``owner``);
+        ``poses``: the current estimate of every map whisk. Returns its loops (or one rejected
+        entry)."""
         from tslam.backends.pose_graph import Loop
 
         g, s, gs = self.graph, self.s, self.graph.s
@@ -297,7 +308,8 @@ class MapFrontEnd:
             owner[lines],
             spread[lines],
         )
-        search_xy, search_th = self._window(n, here, owner)
+        j0 = self._anchor_step(int(np.median(owner)))
+        search_xy, search_th = self._window(n, here, j0, poses)
         r = sm.match(
             ref,
             kf.contacts,
@@ -314,10 +326,9 @@ class MapFrontEnd:
         )
         self.n_map_matches += 1
         g._timers.n_matches += 1
-        j0 = self._anchor_step(int(np.median(owner)))
 
         def rejected(reason):
-            z = geometry.ominus(here, g.opt.estimate(j0))
+            z = geometry.ominus(here, poses[j0])
             loop = Loop(j0, n, z, np.zeros((3, 3)), r.score, r.overlap, r.ambiguity)
             loop.keyframe, loop.guess = len(g._keyframes), z
             loop.status, loop.reason = "rejected", reason
@@ -366,7 +377,7 @@ class MapFrontEnd:
         # innovation in the kept subspace, against the estimate's uncertainty relative to
         # the map's main anchor and the match's own
         j_main = self._anchor_step(int(np.median(own)))
-        xj = g.opt.estimate(j_main)
+        xj = poses[j_main]
         prior = g._relative_covariance(j_main, n, xj, here)
         from tslam.backends.pose_graph import _to_k_frame
 
@@ -374,7 +385,7 @@ class MapFrontEnd:
         dr = basis.T @ (delta * scale)
         c = basis.T @ prior_k @ basis + np.diag(1.0 / kept)
         chi2 = float(dr @ np.linalg.solve(c, dr))
-        if chi2 > stats.chi2.ppf(s.innovation_probability, len(kept)):
+        if chi2 > _chi2_quantile(s.innovation_probability, len(kept)):
             return rejected("innovation")
         # one factor per group of map whisks, each with its own observed information
         loops = []
@@ -388,7 +399,7 @@ class MapFrontEnd:
             if len(kept_b) == 0:
                 continue
             j = self._anchor_step(int(np.median(own[rows])))
-            xj = g.opt.estimate(j)
+            xj = poses[j]
             z = geometry.ominus(pose, xj)
             loop = Loop(j, n, z, info_b, r.score, r.overlap, r.ambiguity)
             loop.keyframe, loop.guess = len(g._keyframes), geometry.ominus(here, xj)
