@@ -38,9 +38,10 @@ That ratio mixes two things: the filter's cost for a given whisk, and the whisks
 more than a free point). So at each mark ``pf`` is also **probed** at equal workload: the
 same ``PROBE_WHISKS`` whisks (from the middle of the log) are replayed on copies of the filter
 as it is at the mark (its cloud moved rigidly onto the truth at the window's start), and their
-CPU per whisk compared across the marks. The probe is a diagnosis printed beside the target's
-verdict, not a replacement for it: both are stated. Metrics of the online estimate (E, Omega,
-the largest unaligned error) say whether the run is one worth timing. Writes
+CPU per whisk compared across the marks (the median and the least of the replays). The probe
+is a diagnosis printed beside the target's verdict, not a replacement for it: both are stated.
+Metrics of the online estimate (E, Omega, the largest unaligned error) say whether the run is
+one worth timing. Writes
 ``benchmarks/results/bench_scale.json`` (``--out``) and its ``.md`` and prints the figures.
 """
 
@@ -60,7 +61,7 @@ MARKS_H = (1, 3, 10)
 PF_SETTINGS = {"n_particles": 100, "extent_m": 10.0}
 TARGETS = {"pf_storage_mb": 50.0, "flat_ratio": 1.2, "graph_cpu_s": 300.0}
 PROBE_WHISKS = 500  # whisks each probe replays (pf)
-PROBE_REPLAYS = 3  # replays per probe, their median kept
+PROBE_REPLAYS = 5  # replays per probe (one computation: they differ by the machine alone)
 REPEATS = {"pf": 3, "graph": 1}  # runs per back-end, their medians reported
 
 
@@ -138,7 +139,9 @@ def probe(backend, probe_steps, start_pose, replays: int = PROBE_REPLAYS) -> dic
     observations at every mark, so a difference is the filter's state (map size, tile
     sharing), not the workload. Each replay steps a copy, its cloud moved rigidly so that its
     output pose sits at ``start_pose`` (the truth at the window's start: the probe's points
-    then fall where the log's did, inside the map). The median of the replays' means."""
+    then fall where the log's did, inside the map). The replays are one computation (the copy
+    holds the generator's state too), so they differ only by the machine's load: the median
+    and the minimum (the least disturbed) of their means are kept."""
     import copy
 
     import numpy as np
@@ -161,7 +164,11 @@ def probe(backend, probe_steps, start_pose, replays: int = PROBE_REPLAYS) -> dic
             del twin
     finally:
         backend._history = history
-    return {"cpu_ms_mean": float(np.median(means)), "cpu_ms_replays": means}
+    return {
+        "cpu_ms_mean": float(np.median(means)),
+        "cpu_ms_min": float(np.min(means)),
+        "cpu_ms_replays": means,
+    }
 
 
 def worker(method: str, name: str, cpu_cap_s: float | None = None, overrides=None) -> dict:
@@ -321,11 +328,13 @@ def verdicts(results: dict) -> list[str]:
         at = (r.get("probe") or {}).get("at_hour", {})
         if "1" in at and str(h_last) in at and h_last != 1:
             ratio = at[str(h_last)]["cpu_ms_mean"] / at["1"]["cpu_ms_mean"]
-            r["probe_ratio"] = ratio
-            within = "within" if ratio <= TARGETS["flat_ratio"] else "NOT within"
+            least = at[str(h_last)]["cpu_ms_min"] / at["1"]["cpu_ms_min"]
+            r["probe_ratio"], r["probe_ratio_min"] = ratio, least
+            within = "within" if max(ratio, least) <= TARGETS["flat_ratio"] else "NOT within"
             lines.append(
                 f"{method}: at equal workload (the same {PROBE_WHISKS} whisks replayed on the "
-                f"filter at each mark) hour {h_last} / hour 1 = {ratio:.2f}: {within} 20 %"
+                f"filter at each mark) hour {h_last} / hour 1 = {ratio:.2f} (medians), "
+                f"{least:.2f} (minima): {within} 20 %"
             )
         if method == "pf" and "map_storage_mb_peak" in r:
             met = "met" if r["map_storage_mb_peak"] <= TARGETS["pf_storage_mb"] else "NOT met"
@@ -419,7 +428,7 @@ def report(results: dict) -> str:
                 f" contacts, {pr['free_per_whisk']:.0f} free points a whisk) replayed "
                 f"{pr['replays']} times on a copy of the filter at each mark: "
                 + ", ".join(
-                    f"hour {h} {p['cpu_ms_mean']:.3f} ms"
+                    f"hour {h} {p['cpu_ms_mean']:.3f} ms (least {p['cpu_ms_min']:.3f})"
                     for h, p in sorted(pr["at_hour"].items(), key=lambda kv: int(kv[0]))
                 )
             )
@@ -528,6 +537,7 @@ def combine_runs(runs: list[dict]) -> dict:
         for h, p in out["probe"]["at_hour"].items():
             p["cpu_ms_mean_runs"] = [r["probe"]["at_hour"][h]["cpu_ms_mean"] for r in runs]
             p["cpu_ms_mean"] = float(np.median(p["cpu_ms_mean_runs"]))
+            p["cpu_ms_min"] = float(min(r["probe"]["at_hour"][h]["cpu_ms_min"] for r in runs))
     return out
 
 

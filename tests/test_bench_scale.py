@@ -47,6 +47,7 @@ def test_probing_leaves_the_run_unchanged(log):
     pf_probed.grids.check()  # reference counts still those of the tables
     assert len(probed["cpu_ms_replays"]) == 2
     assert probed["cpu_ms_mean"] == np.median(probed["cpu_ms_replays"]) > 0
+    assert probed["cpu_ms_min"] == min(probed["cpu_ms_replays"])
 
 
 def test_the_probe_steps_a_copy_moved_onto_the_start_pose(log, monkeypatch):
@@ -84,7 +85,7 @@ def test_runs_combine_by_their_medians():
                 "3": {"cpu_ms_mean": hour3, "cpu_ms_median": hour3, "cpu_ms_p95": hour3},
             },
             "by_hour": [{"cpu_ms_mean": hour1}],
-            "probe": {"at_hour": {"1": {"cpu_ms_mean": probe1}}},
+            "probe": {"at_hour": {"1": {"cpu_ms_mean": probe1, "cpu_ms_min": probe1 - 1}}},
         }
 
     out = bench_scale.combine_runs(
@@ -96,6 +97,7 @@ def test_runs_combine_by_their_medians():
     assert out["per_hour"]["3"]["cpu_ms_mean"] == 2.0
     assert out["by_hour"][0]["cpu_ms_mean"] == 2.0
     assert out["probe"]["at_hour"]["1"]["cpu_ms_mean"] == 5.0
+    assert out["probe"]["at_hour"]["1"]["cpu_ms_min"] == 3.0
 
 
 def test_settings_reach_only_the_back_ends_that_have_them():
