@@ -63,7 +63,54 @@ def recipe(name: str) -> dict | None:
     ``NAME@SEED`` (``shrewbot-arena@2014``) is ``NAME``'s recipe with the simulator seed
     ``SEED``: another realisation of the same setting (trajectory, sensor and odometry noise).
     ``sim:WORLD:BEHAVIOUR:WHISKS[@SEED]`` is a benchmark world's log (:func:`world_recipe`).
+    ``...~odometry:EPS:SEED`` is that log with its raw odometry perturbed
+    (:func:`odometry_perturbation`); the recipe then holds ``odometry_perturbation``.
     """
+    name, perturbation = _split_perturbation(name)
+    args = _simulator_recipe(name)
+    if args is None or perturbation is None:
+        return args
+    return {**args, "odometry_perturbation": perturbation}
+
+
+#: The name suffix of a simulated log whose raw odometry is perturbed (:func:`odometry_perturbation`).
+PERTURBATION_MARK = "~odometry:"
+
+
+def _split_perturbation(name: str) -> tuple[str, dict | None]:
+    """``NAME~odometry:EPS:SEED`` -> ``(NAME, {"eps": EPS, "seed": SEED})``; else ``(name, None)``."""
+    base, sep, rest = name.partition(PERTURBATION_MARK)
+    if not sep:
+        return name, None
+    eps, _, seed = rest.partition(":")
+    try:
+        value = float(eps)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0 and seed.isdigit()):
+        raise UsageError(
+            f"dataset {name!r}: a perturbed log is NAME{PERTURBATION_MARK}EPS:SEED "
+            "(EPS a relative size >= 0, SEED digits)"
+        )
+    return base, {"eps": value, "seed": int(seed)}
+
+
+def odometry_perturbation(log, eps: float, seed: int):
+    """``log`` with its raw odometry scaled by ``1 + eps z``, ``z`` standard normal per channel
+    and whisk from ``numpy.random.default_rng(seed)``: a change far below any physical meaning
+    (``eps = 1e-9``: picometres on centimetre steps) that shows how much a result owes to chance
+    (``benchmarks/sweeps/graph_sensitivity.yaml``). ``seed`` 0 is the log as it is."""
+    import dataclasses
+
+    import numpy as np
+
+    if seed == 0:
+        return log
+    z = np.random.default_rng(seed).standard_normal(log.odom_raw.shape)
+    return dataclasses.replace(log, odom_raw=log.odom_raw * (1.0 + eps * z))
+
+
+def _simulator_recipe(name: str) -> dict | None:
     base, sep, seed = name.partition("@")
     if base.startswith("sim:"):
         args = world_recipe(base)
@@ -90,7 +137,8 @@ def world_recipe(base: str) -> dict:
 
 
 def is_simulated(name: str) -> bool:
-    """Whether ``name`` names a simulated dataset (``NAME`` or ``NAME@SEED``)."""
+    """Whether ``name`` names a simulated dataset (``NAME``, ``NAME@SEED``, either with
+    ``~odometry:EPS:SEED``)."""
     try:
         return recipe(str(name)) is not None
     except UsageError:
@@ -126,6 +174,9 @@ def simulated_path(name: str, progress: bool = False) -> Path:
     args = recipe(name)
     if args is None:
         raise UsageError(f"no simulated dataset {name!r} (simulated: {', '.join(SIMULATED)})")
+    perturbation = args.pop("odometry_perturbation", None)
+    if perturbation is not None:
+        return _perturbed_path(name, perturbation, progress)
     base = name.partition("@")[0]
     path = cache_dir() / f"{base}-seed{args['seed']}-n{args['n_whisks']}-{recipe_hash(name)}.npz"
     if not path.exists():
@@ -134,6 +185,29 @@ def simulated_path(name: str, progress: bool = False) -> Path:
         tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
         try:
             simulator.simulate_to_file(**args, out=tmp, progress=progress)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+    return path
+
+
+def _perturbed_path(name: str, perturbation: dict, progress: bool) -> Path:
+    """The cached perturbed copy of a simulated log (:func:`odometry_perturbation`), made from
+    the unperturbed log's file on first use, atomically."""
+    from tslam.logs import whisker
+
+    source = simulated_path(_split_perturbation(name)[0], progress)
+    if perturbation["seed"] == 0:
+        return source  # seed 0 is the log as it is
+    path = source.with_name(
+        f"{source.stem}-odometry-{perturbation['seed']}-{recipe_hash(name)}.npz"
+    )
+    if not path.exists():
+        log.info("perturbing the odometry of %s into %s", source, path)
+        copy = odometry_perturbation(whisker.load(source), **perturbation)
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+        try:
+            whisker.save(copy, tmp)
             os.replace(tmp, path)
         finally:
             tmp.unlink(missing_ok=True)

@@ -510,7 +510,7 @@ def _run_steps(src, method, backend, effective, seed, progress) -> RunResult:
 
         steps = tqdm(steps, total=src.n_steps, desc=f"{method}", unit="step", leave=False)
     clock = time.perf_counter
-    start = clock()
+    start, cpu_start = clock(), time.process_time()
     uncertainty = getattr(backend, "covariance", None)
     covs = np.full((src.n_steps, 3, 3), np.nan) if uncertainty is not None else None
     for step in steps:
@@ -525,6 +525,7 @@ def _run_steps(src, method, backend, effective, seed, progress) -> RunResult:
     smoothed = finish() if finish is not None else None
     smoothing_s = clock() - t0
     total_s = clock() - start
+    cpu_s = time.process_time() - cpu_start  # this process's CPU: the steps and the smoothing
     grid = backend.map() if hasattr(backend, "map") else None
     diagnostics = backend.diagnostics() if hasattr(backend, "diagnostics") else {}
 
@@ -546,6 +547,7 @@ def _run_steps(src, method, backend, effective, seed, progress) -> RunResult:
         "ms_per_step_mean": float(np.mean(step_ms)),
         "smoothing_s": smoothing_s,
         "total_s": total_s,
+        "cpu_s": cpu_s,
     }
     online = score(poses)
     if covs is not None and src.ground_truth is not None:

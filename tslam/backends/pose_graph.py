@@ -57,6 +57,7 @@ from tslam import matching as sm
 from tslam.backends import touch_map
 from tslam.backends.base import GridMap, RunContext, Step
 from tslam.backends.graph_optimizer import IncrementalOptimizer, PoseGraphOptimizer
+from tslam.errors import TslamError
 from tslam.odometry import propagate_covariance
 
 log = logging.getLogger(__name__)
@@ -245,6 +246,12 @@ class Settings(pydantic.BaseModel):
         "added",
         description="the loops the batch smoother takes: those added online, or every verified one",
     )
+    record_smoother_inputs: bool = pydantic.Field(
+        False,
+        description="put the batch smoother's inputs and every loop's information in the "
+        "diagnostics, so that it can be solved again from a run's folder with other loops "
+        "(SmootherInputs, loops_from_diagnostics; about 0.7 MB per 3000 steps)",
+    )
     # map
     map_extent_m: float | None = pydantic.Field(4.0, gt=0, description="None: fit the points")
     map_resolution_m: float = pydantic.Field(0.0125, gt=0, description="the output map's cell")
@@ -297,6 +304,80 @@ class Loop:
     guess: np.ndarray | None = None  # (3,) the estimate of z when matched
     sigmas: np.ndarray | None = None  # (3,) the match's marginal sigmas
     alternative: np.ndarray | None = None  # (3,) the runner-up peak's z, where it nearly ties
+
+
+@dataclass(frozen=True)
+class SmootherInputs:
+    """What the batch smoother solves besides the loops: ``initial`` (N, 3), iSAM2's estimate of
+    every step after the last one, where the solve starts; ``prior`` (3,), the first pose's
+    prior; ``odometry`` (N, 3), step ``i``'s increment (row 0 unused); ``sigmas`` (N - 1, 3), the
+    odometry factors' sigmas (floored)."""
+
+    initial: np.ndarray
+    prior: np.ndarray
+    odometry: np.ndarray
+    sigmas: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {name: np.asarray(getattr(self, name)).tolist() for name in _SMOOTHER_ARRAYS}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SmootherInputs:
+        arrays = {name: np.asarray(data[name], dtype=float) for name in _SMOOTHER_ARRAYS}
+        return cls(**{**arrays, "sigmas": arrays["sigmas"].reshape(-1, 3)})
+
+
+_SMOOTHER_ARRAYS = ("initial", "prior", "odometry", "sigmas")
+
+
+def batch_smooth(
+    s: Settings, inputs: SmootherInputs, loops
+) -> tuple[object, np.ndarray, np.ndarray]:
+    """One batch solve from ``inputs.initial`` over the odometry and ``loops`` with the
+    ``smoother`` of ``s`` and its kernel: ``(result, poses (N, 3), the loops' final weights)``."""
+    robust = None
+    if s.smoother == "robust-lm" and s.robust_kernel != "none":
+        robust = s.robust_kernel
+    batch = PoseGraphOptimizer()
+    for i in range(len(inputs.initial)):
+        batch.add_variable(i, inputs.initial[i])
+    batch.add_prior(0, inputs.prior)
+    for i in range(1, len(inputs.initial)):
+        batch.add_factor(
+            i - 1, i, inputs.odometry[i], sigmas=inputs.sigmas[i - 1], known_inlier=True
+        )
+    index = [add_loop_factor(batch, lp, robust, s.robust_param) for lp in loops]
+    result = batch.optimize("gnc" if s.smoother == "gnc" and loops else "lm")
+    weights = result.weights[index] if index else np.zeros(0)
+    return result, batch.estimates()[1], weights
+
+
+def add_loop_factor(opt, loop: Loop, robust, robust_param) -> int:
+    """``loop`` as a between factor of ``opt`` (online or batch), with its kernel."""
+    return opt.add_factor(
+        loop.j, loop.k, loop.z, information=loop.information, robust=robust,
+        robust_param=robust_param,
+    )  # fmt: skip
+
+
+def loops_from_diagnostics(diagnostics: dict, status: str = "added") -> list[Loop]:
+    """The loops of a run's diagnostics with ``status`` as :class:`Loop` s (their ``z`` and
+    ``information``; only a run made with ``record_smoother_inputs`` has the latter)."""
+    out = []
+    for lp in diagnostics["loops"]:
+        if lp["status"] != status:
+            continue
+        if "information" not in lp:
+            raise TslamError(
+                "the run's loops carry no information (run with record_smoother_inputs)"
+            )
+        out.append(
+            Loop(lp["j"], lp["k"], np.asarray(lp["z"], float),
+                 np.asarray(lp["information"], float), lp["score"], lp["overlap"],
+                 np.inf if lp["ambiguity"] is None else lp["ambiguity"], status=lp["status"],
+                 reason=lp["reason"])
+        )  # fmt: skip
+    return out
 
 
 @dataclass
@@ -699,14 +780,7 @@ class PoseGraph:
 
     def _add_loop_factor(self, opt, loop: Loop, robust) -> int:
         """``loop`` as a between factor of ``opt`` (online or batch), with its kernel."""
-        return opt.add_factor(
-            loop.j,
-            loop.k,
-            loop.z,
-            information=loop.information,
-            robust=robust,
-            robust_param=self.s.robust_param,
-        )
+        return add_loop_factor(opt, loop, robust, self.s.robust_param)
 
     def _expire(self) -> None:
         now = len(self._keyframes)
@@ -781,8 +855,9 @@ class PoseGraph:
         """The batch smoother (this back-end's ``smoother`` and kernel) over the odometry chain
         and ``loops`` instead of the ones the back-end added, ``(N, 3)``: any :class:`Loop` s,
         e.g. the added ones with another ``z`` or ``information``. For ablations (what would
-        truer loops give? ``benchmarks/bench_loop_oracle.py``); no pruning, and the back-end's
-        own state and outputs are left as they were. It starts from where :meth:`smoothed`
+        truer loops give? ``benchmarks/sweeps/graph_loop_oracle.yaml``, which solves it again
+        from a run's folder: :func:`batch_smooth`); no pruning, and the back-end's own state
+        and outputs are left as they were. It starts from where :meth:`smoothed`
         does, so the added loops give its output exactly (with either front-end)."""
         return self._solve(self._smoothing_start(), list(loops))[1]
 
@@ -800,13 +875,19 @@ class PoseGraph:
     def _solve(self, initial, loops):
         """One batch solve from ``initial`` over the odometry and ``loops`` with the
         ``smoother`` and its kernel: ``(result, poses (N, 3), the loops' final weights)``."""
-        robust = None
-        if self.s.smoother == "robust-lm" and self.s.robust_kernel != "none":
-            robust = self.s.robust_kernel
-        batch, index = self._batch(initial, loops, robust)
-        result = batch.optimize("gnc" if self.s.smoother == "gnc" and loops else "lm")
-        weights = result.weights[index] if index else np.zeros(0)
-        return result, batch.estimates()[1], weights
+        return batch_smooth(self.s, self._smoother_inputs(initial), loops)
+
+    def _smoother_inputs(self, initial) -> SmootherInputs:
+        return SmootherInputs(
+            initial=np.asarray(initial, float),
+            prior=np.asarray(self.context.initial_pose, float),
+            odometry=np.asarray(self._odometry, float).reshape(-1, 3),
+            sigmas=np.asarray(self._sigmas, float).reshape(-1, 3),
+        )
+
+    def smoother_inputs(self) -> SmootherInputs:
+        """What :meth:`smoothed` and :meth:`smooth_with` solve from besides the loops."""
+        return self._smoother_inputs(self._smoothing_start())
 
     def _odometry_chi2(self, j: int, k: int, poses) -> float:
         """How far the smoothed ``k (-) j`` left dead reckoning's, in the odometry's own
@@ -818,19 +899,6 @@ class PoseGraph:
             self._odometry_covariance(j, k), geometry.ominus(self._dr[k], self._dr[j])[2]
         )
         return float(e @ np.linalg.solve(cov, e))
-
-    def _batch(self, initial, loops, robust):
-        """The whole graph for the batch smoother: odometry (known inliers) and ``loops``."""
-        batch = PoseGraphOptimizer()
-        for i in range(len(initial)):
-            batch.add_variable(i, initial[i])
-        batch.add_prior(0, np.asarray(self.context.initial_pose, float))
-        for i in range(1, len(initial)):
-            batch.add_factor(
-                i - 1, i, self._odometry[i], sigmas=self._sigmas[i - 1], known_inlier=True
-            )
-        index = [self._add_loop_factor(batch, lp, robust) for lp in loops]
-        return batch, index
 
     def poses(self) -> np.ndarray:
         """The smoothed poses if computed, else iSAM2's current estimate of every step."""
@@ -893,9 +961,15 @@ class PoseGraph:
             }
             for lp in self._loops
         ]
+        if self.s.record_smoother_inputs:
+            for entry, lp in zip(loops, self._loops, strict=True):
+                entry["information"] = np.asarray(lp.information).tolist()
         status = [lp.status for lp in self._loops]
         reasons = [lp.reason for lp in self._loops if lp.status == "rejected"]
         t = self._timers
+        extra = {}
+        if self.s.record_smoother_inputs:
+            extra["smoother_inputs"] = self.smoother_inputs().to_dict()
         return {
             "n_steps": len(self._dr),
             "n_keyframes": len(self._keyframes),
@@ -910,6 +984,7 @@ class PoseGraph:
             "isam_time_s": t.isam_s,
             "smoother": self._smoother_info,
             "loops": loops,
+            **extra,
         }
 
 
