@@ -165,6 +165,28 @@ class GridSpec:
         ys = self.origin[1] + (np.arange(self.ny) + 0.5) * self.resolution
         return np.stack(np.meshgrid(xs, ys), -1)
 
+    def covering(self, lo, hi) -> tuple[GridSpec, int, int]:
+        """``(spec, kx, ky)``: this grid extended by whole tiles to cover the box ``lo .. hi``
+        (world m), its old tile ``(tx, ty)`` the new one's ``(tx + kx, ty + ky)``. Each side
+        that falls short grows by at least half the grid's extent, so that a path leaving the
+        map regrows it a few times, not at every step. ``self`` when it covers the box."""
+        t_m = self.tile_m
+        x0, y0 = self.origin
+        box = (x0, y0, x0 + self.ntx * t_m, y0 + self.nty * t_m)
+
+        def grow(short_m: float, n_tiles: int) -> int:
+            return 0 if short_m <= 0 else max(math.ceil(short_m / t_m), -(-n_tiles // 2))
+
+        left, down = grow(x0 - lo[0], self.ntx), grow(y0 - lo[1], self.nty)
+        right, up = grow(hi[0] - box[2], self.ntx), grow(hi[1] - box[3], self.nty)
+        if not (left or down or right or up):
+            return self, 0, 0
+        spec = GridSpec(
+            (x0 - left * t_m, y0 - down * t_m), self.resolution,
+            (self.ntx + left + right) * self.tile, (self.nty + down + up) * self.tile, self.tile,
+        )  # fmt: skip
+        return spec, left, down
+
     def tiles_within(self, radius_m: float) -> int:
         """The most tiles a disc of ``radius_m`` can overlap (a bound, at most ``n_tiles``)."""
         per_axis = int(math.ceil(2.0 * radius_m / self.tile_m)) + 1
@@ -409,6 +431,22 @@ class SharedGrids:
             self.l_min, self.l_max, self._touched, self._mark, bool(free_last),
         )  # fmt: skip
         self.peak_live_tiles = max(self.peak_live_tiles, self.live_tiles)
+
+    def grow_to_cover(self, lo, hi) -> bool:
+        """Extend every grid with background tiles so that it covers the box ``lo .. hi``
+        (world m; :meth:`GridSpec.covering`); every cell keeps its value. Returns whether the
+        grids grew. Not with a ``base`` map: that covers what it covers."""
+        spec, kx, ky = self.spec.covering(lo, hi)
+        if spec is self.spec:
+            return False
+        old = self.spec
+        tables = np.zeros((self.n_grids, spec.nty, spec.ntx), dtype=self.tables.dtype)
+        tables[:, ky : ky + old.nty, kx : kx + old.ntx] = self.tables.reshape(-1, old.nty, old.ntx)
+        self.tables = tables.reshape(self.n_grids, spec.n_tiles)
+        self._touched = np.empty(spec.n_tiles, dtype=np.int64)
+        self._mark = np.zeros(spec.n_tiles, dtype=np.bool_)
+        self.spec = spec
+        return True
 
     def dense(self, i: int) -> np.ndarray:
         """Grid ``i`` as an ``(ny, nx)`` int16 array of log-odds units."""

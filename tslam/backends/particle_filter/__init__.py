@@ -57,7 +57,9 @@ whisk (per :class:`~tslam.backends.base.Step`), in this order:
 Maps start at ``p_prior`` everywhere. They are ``extent_m`` square (default 4 m: 320 cells of
 12.5 mm), centred on the arena's centre when the log carries its arena, else on the initial pose
 (``map_centre="auto"``; or ``"arena"``, ``"initial-pose"``, ``[x, y]``). Points outside the map
-read as the background value and are not fused.
+read as the background value and are not fused; with ``grow_map`` (the laser settings' choice:
+a building may be larger than any extent set in advance) the maps grow instead, by whole tiles,
+before a fusion would reach past them (:meth:`tslam.grid.SharedGrids.grow_to_cover`).
 
 Modes: ``slam`` (all the above); ``localisation`` (one fixed map, no fusing: the true arena
 rasterised and feathered, :func:`tslam.grid.feathered_map`, ``p_surface`` on surfaces falling

@@ -197,6 +197,9 @@ class ParticleFilter:
         if s.blob_side != "both" and len(contacts):
             directions = contact_directions(step, len(contacts), s.blob_side)
         reach = _reach(contacts, free, m)
+        if s.grow_map:
+            xy = self.poses[:, :2]
+            self.grids.grow_to_cover(xy.min(0) - reach, xy.max(0) + reach)
         self.grids.fuse(
             self.poses, groups, contacts, free, m.free_delta, m.kernel, reach, self._trig,
             directions, s.fuse_order == "contacts-first",
@@ -228,12 +231,12 @@ class ParticleFilter:
 
     def map(self) -> GridMap:
         """The map of the highest-posterior particle after the last step."""
-        spec = self.model.spec
+        spec = self.grids.spec
         prob = grid.probability_from_units(self.grids.dense(self.best))
         return GridMap(prob, np.array(spec.origin), spec.resolution)
 
     def diagnostics(self) -> dict:
-        g, spec = self.grids, self.model.spec
+        g, spec = self.grids, self.grids.spec
         neff = np.asarray(self._neff) if self._neff else np.array([float(self.n)])
         parents = np.asarray(self._parents) if self._parents else np.array([self.n])
         return {

@@ -103,6 +103,11 @@ class Settings(pydantic.BaseModel):
         "to its tempered likelihood, the weight times their mean (1: the plain motion update)",
     )
     extent_m: float = pydantic.Field(4.0, gt=0, description="map side, m")
+    grow_map: bool = pydantic.Field(
+        False,
+        description="grow the maps by whole tiles wherever the particles' updates reach past "
+        "them (SLAM and mapping; a building larger than extent_m), else such cells are dropped",
+    )
     resolution_m: float = pydantic.Field(0.0125, gt=0, description="cell side, m")
     map_centre: Literal["auto", "arena", "initial-pose"] | tuple[float, float] = pydantic.Field(
         "auto",

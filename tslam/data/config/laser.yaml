@@ -50,7 +50,8 @@ backends:
     resample: neff
     neff_threshold: 0.5
     motion_noise_scale: 0.5
-    extent_m: 100.0         # a building; tiles are allocated where the robot goes
+    extent_m: 100.0         # to start with: the maps grow by whole tiles where the robot goes
+    grow_map: true          # (a building larger than 100 m, or a start at its edge)
     resolution_m: 0.05      # a laser's few-centimetre noise
     tile_cells: 32
     p_prior: 0.3
