@@ -41,9 +41,14 @@ __all__ = [
     "PoseGraphOptimizer",
     "between_errors",
     "between_residuals",
+    "information_model",
     "isotropic_weights",
+    "lm_params",
+    "load_gtsam",
+    "noise_model",
     "odometry_initialisation",
     "sesync_cost",
+    "values_to_array",
 ]
 
 #: Robust kernels for :meth:`PoseGraphOptimizer.add_factor` (name -> gtsam mEstimator class name).
@@ -160,14 +165,20 @@ class OptimizeResult:
     outer_iterations: int = 0
 
 
-def _gtsam():
+# ---------------------------------------------------------------- gtsam building blocks
+# Public for the other modules that speak gtsam (loop_consistency); poses go in and out through
+# tslam.geometry.to_gtsam / from_gtsam and values_to_array.
+def load_gtsam():
+    """The gtsam module, imported on first use (tslam imports without it)."""
     import gtsam
 
     return gtsam
 
 
-def _noise_model(sigmas=None, information=None, robust=None, robust_param=None):
-    gtsam = _gtsam()
+def noise_model(sigmas=None, information=None, robust=None, robust_param=None):
+    """A factor's noise model from ``sigmas (3,)`` or ``information (3, 3)`` (exactly one),
+    wrapped in the robust kernel ``robust`` (:data:`ROBUST_KERNELS`) of ``robust_param``."""
+    gtsam = load_gtsam()
     if (sigmas is None) == (information is None):
         raise TslamError("give exactly one of sigmas and information for a factor")
     if sigmas is not None:
@@ -176,7 +187,7 @@ def _noise_model(sigmas=None, information=None, robust=None, robust_param=None):
             raise TslamError(f"factor sigmas must be positive and finite, got {sigmas}")
         model = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
     else:
-        model = _information_model(np.asarray(information, dtype=float).reshape(3, 3))
+        model = information_model(np.asarray(information, dtype=float).reshape(3, 3))
     if robust is None:
         return model
     if robust not in ROBUST_KERNELS:
@@ -187,12 +198,12 @@ def _noise_model(sigmas=None, information=None, robust=None, robust_param=None):
     return gtsam.noiseModel.Robust.Create(kernel.Create(float(robust_param)), model)
 
 
-def _information_model(info):
+def information_model(info):
     """A Gaussian noise model of information ``info`` (3 x 3, symmetric positive semi-definite).
     A singular one (a factor that observes only some directions) goes in as its square root
     ``R`` (``R^T R = info``, from its eigen-decomposition), so that the unobserved directions
     get exactly zero information."""
-    gtsam = _gtsam()
+    gtsam = load_gtsam()
     vals, vecs = np.linalg.eigh(0.5 * (info + info.T))
     if vals.min() > 1e-12 * max(vals.max(), 0.0):
         return gtsam.noiseModel.Gaussian.Information(info)
@@ -202,21 +213,18 @@ def _information_model(info):
     return gtsam.noiseModel.Gaussian.SqrtInformation(np.linalg.qr(root)[1], False)
 
 
-def _lm_params(max_iterations, tolerance):
-    params = _gtsam().LevenbergMarquardtParams()
+def lm_params(max_iterations, tolerance):
+    """Levenberg-Marquardt parameters: at most ``max_iterations``, relative and absolute
+    error tolerance ``tolerance``."""
+    params = load_gtsam().LevenbergMarquardtParams()
     params.setMaxIterations(int(max_iterations))
     params.setRelativeErrorTol(float(tolerance))
     params.setAbsoluteErrorTol(float(tolerance))
     return params
 
 
-def _pose2(pose):
-    gtsam = _gtsam()
-    p = np.asarray(pose, dtype=float).reshape(3)
-    return gtsam.Pose2(float(p[0]), float(p[1]), float(p[2]))
-
-
-def _values_to_array(values, keys) -> np.ndarray:
+def values_to_array(values, keys) -> np.ndarray:
+    """The ``Pose2`` values of ``keys`` as an array ``(len(keys), 3)``."""
     rows = [[p.x(), p.y(), p.theta()] for p in (values.atPose2(int(k)) for k in keys)]
     return np.array(rows, dtype=float).reshape(-1, 3)
 
@@ -225,7 +233,7 @@ class _Graph:
     """Variables and factors in gtsam form, plus a numpy record of every between factor."""
 
     def __init__(self):
-        gtsam = _gtsam()
+        gtsam = load_gtsam()
         self.graph = gtsam.NonlinearFactorGraph()
         self.values = gtsam.Values()
         self.between: list[tuple[int, int, int]] = []  # (factor index, i, j)
@@ -237,11 +245,13 @@ class _Graph:
     def add_variable(self, key: int, pose) -> None:
         if self.values.exists(int(key)):
             raise TslamError(f"variable {key} already exists")
-        self.values.insert(int(key), _pose2(pose))
+        self.values.insert(int(key), geometry.to_gtsam(pose))
 
     def add_prior(self, key: int, pose, sigmas) -> int:
-        gtsam = _gtsam()
-        self.graph.add(gtsam.PriorFactorPose2(int(key), _pose2(pose), _noise_model(sigmas)))
+        gtsam = load_gtsam()
+        self.graph.add(
+            gtsam.PriorFactorPose2(int(key), geometry.to_gtsam(pose), noise_model(sigmas))
+        )
         index = self.graph.size() - 1
         self.known_inliers.append(index)
         return index
@@ -249,9 +259,11 @@ class _Graph:
     def add_factor(
         self, i, j, measurement, sigmas, information, robust, robust_param, known_inlier
     ):
-        gtsam = _gtsam()
-        model = _noise_model(sigmas, information, robust, robust_param)
-        self.graph.add(gtsam.BetweenFactorPose2(int(i), int(j), _pose2(measurement), model))
+        gtsam = load_gtsam()
+        model = noise_model(sigmas, information, robust, robust_param)
+        self.graph.add(
+            gtsam.BetweenFactorPose2(int(i), int(j), geometry.to_gtsam(measurement), model)
+        )
         index = self.graph.size() - 1
         self.between.append((index, int(i), int(j)))
         self.measurements.append(np.asarray(measurement, dtype=float).reshape(3))
@@ -291,7 +303,7 @@ class PoseGraphOptimizer:
         for k, p in zip(
             np.asarray(keys), np.asarray(poses, dtype=float).reshape(-1, 3), strict=True
         ):
-            self._g.values.update(int(k), _pose2(p))
+            self._g.values.update(int(k), geometry.to_gtsam(p))
 
     def add_prior(self, key: int, pose, sigmas=(GAUGE_SIGMA,) * 3) -> int:
         """A prior on ``key`` (always a known inlier for GNC); returns the factor index."""
@@ -325,7 +337,7 @@ class PoseGraphOptimizer:
     def estimates(self) -> tuple[np.ndarray, np.ndarray]:
         """``(keys (N,), poses (N, 3))``, keys sorted."""
         keys = self.keys()
-        return keys, _values_to_array(self._g.values, keys)
+        return keys, values_to_array(self._g.values, keys)
 
     def estimate(self, key: int) -> np.ndarray:
         p = self._g.values.atPose2(int(key))
@@ -346,17 +358,17 @@ class PoseGraphOptimizer:
         ``"odometry"``: composition along a breadth-first spanning tree. Uses between factors
         only, so LAGO should not be used while outliers are in the graph.
         """
-        gtsam = _gtsam()
+        gtsam = load_gtsam()
         if method == "lago":
             graph = gtsam.NonlinearFactorGraph()
             for (_, i, j), z, sig in zip(
                 self._g.between, self._g.measurements, self._g.sigmas, strict=True
             ):
-                graph.add(gtsam.BetweenFactorPose2(i, j, _pose2(z), _noise_model(sig)))
+                graph.add(gtsam.BetweenFactorPose2(i, j, geometry.to_gtsam(z), noise_model(sig)))
             root = int(self.keys()[0])
             graph.add(
                 gtsam.PriorFactorPose2(
-                    root, self._g.values.atPose2(root), _noise_model((GAUGE_SIGMA,) * 3)
+                    root, self._g.values.atPose2(root), noise_model((GAUGE_SIGMA,) * 3)
                 )
             )
             try:
@@ -409,15 +421,15 @@ class PoseGraphOptimizer:
         ``mu`` grows by ``gnc_step`` per outer step, and an LM polish (``max_iterations``,
         ``relative_tolerance``) of the factors whose final weight exceeds 0.5 follows.
         """
-        gtsam = _gtsam()
-        params = _lm_params(max_iterations, relative_tolerance)
+        gtsam = load_gtsam()
+        params = lm_params(max_iterations, relative_tolerance)
         t0 = time.perf_counter()
         n = self.n_factors
         weights = np.ones(n)
         outer = 0
         graph = self._g.graph
         if method in ("gnc", "gnc-gtsam"):
-            inner = _lm_params(gnc_inner_iterations, gnc_inner_tolerance)
+            inner = lm_params(gnc_inner_iterations, gnc_inner_tolerance)
             known = sorted(set(self._g.known_inliers))
             if method == "gnc":
                 weights, outer = self._gnc_tls(
@@ -469,7 +481,7 @@ class PoseGraphOptimizer:
         """
         from scipy.stats import chi2
 
-        gtsam = _gtsam()
+        gtsam = load_gtsam()
         n = self.n_factors
         free = np.ones(n, dtype=bool)
         free[list(known_inliers)] = False
@@ -483,7 +495,9 @@ class PoseGraphOptimizer:
         for k in rows:
             _, i, j = self._g.between[k]
             model = gtsam.noiseModel.Gaussian.Information(self._g.information[k])
-            gauss.append(gtsam.BetweenFactorPose2(i, j, _pose2(self._g.measurements[k]), model))
+            gauss.append(
+                gtsam.BetweenFactorPose2(i, j, geometry.to_gtsam(self._g.measurements[k]), model)
+            )
         fixed = gtsam.NonlinearFactorGraph()
         for idx in np.flatnonzero(~free):
             fixed.add(self._g.graph.at(int(idx)))
@@ -570,14 +584,14 @@ class IncrementalOptimizer:
         self._relinearize = (relinearize_threshold, relinearize_skip)
         self.factorization = factorization
         self._isam = self._make_isam(factorization)
-        self._history = _gtsam().NonlinearFactorGraph()  # every factor sent, in order
+        self._history = load_gtsam().NonlinearFactorGraph()  # every factor sent, in order
         self._new = _Graph()
         self._estimate = None  # every pose, computed on demand: most updates need only a few
         self._updated = False
         self._n_factors = 0
 
     def _make_isam(self, factorization: str):
-        gtsam = _gtsam()
+        gtsam = load_gtsam()
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(self._relinearize[0])
         params.relinearizeSkip = self._relinearize[1]
@@ -634,7 +648,7 @@ class IncrementalOptimizer:
         step), so that no update has to extract every pose in case one fails. Factor indices
         stay as they were: the factors go in in the same order."""
         log.warning("iSAM2 by Cholesky met an indeterminate system; going on by QR")
-        gtsam = _gtsam()
+        gtsam = load_gtsam()
         values = gtsam.Values()
         if self._updated:  # from the failed update's linearisation point (its new keys aside)
             before = self._isam.getLinearizationPoint()
@@ -658,10 +672,12 @@ class IncrementalOptimizer:
         if not self._updated:
             raise TslamError("no estimate yet: call update() first")
         if keys is None:  # every key, sorted: gtsam's own extraction (fast)
-            return np.asarray(_gtsam().utilities.extractPose2(self._full_estimate())).reshape(-1, 3)
+            return np.asarray(load_gtsam().utilities.extractPose2(self._full_estimate())).reshape(
+                -1, 3
+            )
         if self._estimate is None and len(keys) <= _FEW_KEYS:
             return np.array([self.estimate(k) for k in keys], dtype=float).reshape(-1, 3)
-        return _values_to_array(self._full_estimate(), keys)
+        return values_to_array(self._full_estimate(), keys)
 
     def marginal_covariance(self, key: int) -> np.ndarray:
         """The 3 x 3 marginal covariance of ``key`` in gtsam's tangent order (x, y, theta),

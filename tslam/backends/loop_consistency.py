@@ -13,13 +13,12 @@ import numpy as np
 from tslam import geometry
 from tslam.backends.graph_optimizer import (
     GAUGE_SIGMA,
-    _gtsam,
-    _lm_params,
-    _noise_model,
-    _pose2,
-    _values_to_array,
     between_errors,
     between_residuals,
+    lm_params,
+    load_gtsam,
+    noise_model,
+    values_to_array,
 )
 from tslam.errors import TslamError
 
@@ -31,13 +30,13 @@ def _innovation_d2(marginals, poses, i, j, z, information) -> float:
     under ``inv(information) + J C J^T``: ``C`` the 6 x 6 joint marginal of ``x_i, x_j`` (gtsam's
     right-perturbation tangent spaces) and ``J = [-Ad(h^-1), I]`` with ``h = x_i^-1 x_j``, the
     first-order derivative of ``h`` (that of the Logmap, near the identity, taken as I)."""
-    gtsam = _gtsam()
+    gtsam = load_gtsam()
     keys = gtsam.KeyVector()
     keys.append(int(i))
     keys.append(int(j))
     joint = np.asarray(marginals.jointMarginalCovariance(keys).fullMatrix())
     h = geometry.ominus(poses[j], poses[i])
-    jac = np.hstack([-np.asarray(_pose2(geometry.inverse(h)).AdjointMap()), np.eye(3)])
+    jac = np.hstack([-np.asarray(geometry.to_gtsam(geometry.inverse(h)).AdjointMap()), np.eye(3)])
     total = np.linalg.inv(information) + jac @ joint @ jac.T
     residual = between_residuals(poses[i], poses[j], z)[0]
     return float(residual @ np.linalg.solve(total, residual))
@@ -93,7 +92,7 @@ def consistent_loop_closures(
     """
     from scipy.stats import chi2
 
-    gtsam = _gtsam()
+    gtsam = load_gtsam()
     keys = np.asarray(keys, dtype=np.int64)
     edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     z = np.asarray(measurements, dtype=float).reshape(-1, 3)
@@ -146,9 +145,11 @@ def consistent_loop_closures(
     # 2. the check at the optimum, repeated
     def factor(e):
         model = gtsam.noiseModel.Gaussian.Information(info[e])
-        return gtsam.BetweenFactorPose2(int(a[e]), int(b[e]), _pose2(z[e]), model)
+        return gtsam.BetweenFactorPose2(int(a[e]), int(b[e]), geometry.to_gtsam(z[e]), model)
 
-    prior = gtsam.PriorFactorPose2(0, _pose2(first_pose), _noise_model((GAUGE_SIGMA,) * 3))
+    prior = gtsam.PriorFactorPose2(
+        0, geometry.to_gtsam(first_pose), noise_model((GAUGE_SIGMA,) * 3)
+    )
     poses = dr
     rounds = 0
     stats_rounds: list[float] = []
@@ -158,9 +159,9 @@ def consistent_loop_closures(
         for e in np.flatnonzero(accepted):
             graph.add(factor(e))
         for k in range(len(keys)):
-            values.insert(k, _pose2(poses[k]))
-        result = gtsam.LevenbergMarquardtOptimizer(graph, values, _lm_params(100, 1e-8)).optimize()
-        poses = _values_to_array(result, range(len(keys)))
+            values.insert(k, geometry.to_gtsam(poses[k]))
+        result = gtsam.LevenbergMarquardtOptimizer(graph, values, lm_params(100, 1e-8)).optimize()
+        poses = values_to_array(result, range(len(keys)))
         u = between_errors(poses[a], poses[b], z, info)
         again = odometry | (accepted & (u < 0.5 * quantile))
         # a closure left out is judged by its innovation: residual covariance plus the
