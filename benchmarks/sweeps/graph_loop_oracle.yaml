@@ -17,7 +17,8 @@
 #   obstacle_far_true_polygons, obstacle_far_true_circles, measured_plus_obstacle_far_true.
 # Also per log the loops' error along j -> k by gap and the share of their squared error along
 # the turn. The map front-end's loops have rank-deficient information (no covariance to draw
-# true_plus_noise from), so the oracle runs the submaps front-end. About 6 min on one worker.
+# true_plus_noise from), so the oracle runs the submaps front-end. About 9 min of CPU on one
+# worker: some 36 s per log for its run, then 16 s per log for the summary's re-solves.
 #   tslam bench benchmarks/sweeps/graph_loop_oracle.yaml --out out/bench/graph_loop_oracle --workers 1
 logs:
   - shrewbot-arena
