@@ -313,6 +313,7 @@ def verdicts(results: dict) -> list[str]:
         r = results.get(method)
         if not r:
             continue
+        label = f"{method} (front_end {r['front_end']})" if r.get("front_end") else method
         hours = r["per_hour"]
         h_last = max((int(h) for h in hours), default=None)
         first, last = hours.get("1"), hours.get(str(h_last))
@@ -320,9 +321,9 @@ def verdicts(results: dict) -> list[str]:
             ratio = last["cpu_ms_mean"] / first["cpu_ms_mean"]
             r["flat_ratio_mean"] = ratio
             met = "met" if ratio <= TARGETS["flat_ratio"] else "NOT met"
-            runs = f" (median of {r['repeats']} runs)" if r.get("repeats", 1) > 1 else ""
+            runs = f", median of {r['repeats']} runs" if r.get("repeats", 1) > 1 else ""
             lines.append(
-                f"{method}: CPU per whisk, hour {h_last} / hour 1 = {ratio:.2f} (means{runs}), "
+                f"{label}: CPU per whisk, hour {h_last} / hour 1 = {ratio:.2f} (means{runs}), "
                 f"target <= {TARGETS['flat_ratio']:.2f}: {met}"
             )
         at = (r.get("probe") or {}).get("at_hour", {})
@@ -345,14 +346,14 @@ def verdicts(results: dict) -> list[str]:
             )
         if method == "graph" and r.get("stopped_at_cpu_cap_s"):
             lines.append(
-                f"graph: stopped at the CPU cap ({r['stopped_at_cpu_cap_s']:.0f} s) after "
+                f"{label}: stopped at the CPU cap ({r['stopped_at_cpu_cap_s']:.0f} s) after "
                 f"{r['n_whisks']} whisks ({r['n_whisks'] / WHISKS_PER_HOUR:.1f} h) of the log: "
                 f"whole log within {TARGETS['graph_cpu_s']:.0f} CPU s: NOT met"
             )
         elif method == "graph":
             met = "met" if r["total_cpu_s"] <= TARGETS["graph_cpu_s"] else "NOT met"
             lines.append(
-                f"graph: whole log {r['total_cpu_s']:.0f} CPU s, target <= "
+                f"{label}: whole log {r['total_cpu_s']:.0f} CPU s, target <= "
                 f"{TARGETS['graph_cpu_s']:.0f} s: {met}"
             )
     return lines
