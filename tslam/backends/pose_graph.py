@@ -203,6 +203,13 @@ class Settings(pydantic.BaseModel):
         "until a loop of another keyframe agrees with its best peak and no other pairing of "
         "the two matches' peaks agrees",
     )
+    runner_up_shoulders: Literal["alternative", "same-peak"] = pydantic.Field(
+        "alternative",
+        description="ambiguous_loops=group: a held match's runner-up joined to its best by "
+        "scores no lower than its own (the best peak's shoulder, as a corridor's slide) is "
+        "another hypothesis to rule out (alternative) or none (same-peak: another loop "
+        "agreeing with the best suffices)",
+    )
     consistency_chi2: float = pydantic.Field(
         _CHI2_3_99, gt=0, description="pairwise cycle gate (3 dof)"
     )
@@ -637,12 +644,13 @@ class PoseGraph:
             ref_pts, s.field_resolution_m, s.field_sigma_m, margin=s.search_xy_max_m,
             observed=observed, observed_radius=s.observed_radius_m,
         )  # fmt: skip
+        search = s.search_options(search_xy, search_th)
         r = sm.match(
             ref,
             kf.contacts,
             guess,
             free_points=kf.free,
-            search=s.search_options(search_xy, search_th),
+            search=search,
             icp_options=sm.IcpOptions(method=s.icp_method, max_distance=s.icp_max_distance_m),
             information=sm.InformationOptions(
                 method=s.match_covariance,
@@ -693,6 +701,10 @@ class PoseGraph:
                 and chi2 <= s.innovation_chi2
             ):
                 loop.status, loop.alternative = "ambiguous", np.asarray(r.second_pose, float)
+                if s.runner_up_shoulders == "same-peak" and sm.runner_up_is_shoulder(
+                    ref, kf.contacts, r, search, kf.free
+                ):
+                    loop.alternative = None  # one broad peak: its best alone must agree
         elif chi2 > s.innovation_chi2:
             loop.status, loop.reason = "rejected", "innovation"
         return loop

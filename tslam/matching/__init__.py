@@ -19,7 +19,13 @@ A pose ``(x, y, theta)`` here maps source points into the reference frame:
 from tslam.matching.correlative import SearchOptions, SearchResult, correlative_search
 from tslam.matching.field import Reference, voxel_downsample
 from tslam.matching.icp import IcpResult, icp_to_submap
-from tslam.matching.registration import IcpOptions, InformationOptions, MatchResult, match
+from tslam.matching.registration import (
+    IcpOptions,
+    InformationOptions,
+    MatchResult,
+    match,
+    runner_up_is_shoulder,
+)
 
 __all__ = [
     "IcpOptions",
@@ -32,5 +38,6 @@ __all__ = [
     "correlative_search",
     "icp_to_submap",
     "match",
+    "runner_up_is_shoulder",
     "voxel_downsample",
 ]

@@ -32,7 +32,14 @@ from tslam.matching.correlative import (
 from tslam.matching.field import Reference, as_points
 from tslam.matching.icp import icp, icp_open3d, nearest_pairs, pair_residuals
 
-__all__ = ["IcpOptions", "InformationOptions", "MatchResult", "match", "match_information"]
+__all__ = [
+    "IcpOptions",
+    "InformationOptions",
+    "MatchResult",
+    "match",
+    "match_information",
+    "runner_up_is_shoulder",
+]
 
 
 @dataclass(frozen=True)
@@ -105,6 +112,28 @@ def _verify(ref, pts, free, pose, free_weight, overlap_distance, region):
     score = float(mean_score(ref.likelihood(moved), vf, free_weight))
     overlap = float(np.mean(ref.distance_to(moved) <= overlap_distance))
     return score, overlap, float(inside.mean())
+
+
+def runner_up_is_shoulder(
+    ref: Reference, points, result: MatchResult, search: SearchOptions, free_points=None, steps=8
+) -> bool:
+    """Whether ``result``'s runner-up is the best peak's own shoulder, not a peak of its own:
+    the score (as the search scores) never falls below the runner-up's on the straight path
+    from the best grid pose to it, at ``steps`` poses between. A look-alike place is a second
+    peak, with a valley between; a corridor's slide along itself is one broad peak."""
+    if not np.all(np.isfinite(result.second_pose)):
+        return False
+    pts = as_points(points, "source")
+    free = None if free_points is None else as_points(free_points, "free points")
+    best, second = np.asarray(result.search_pose, float), np.asarray(result.second_pose, float)
+    turn = geometry.wrap_angle(second[2] - best[2])
+
+    def score(t: float) -> float:
+        pose = best + t * np.array([second[0] - best[0], second[1] - best[1], turn])
+        return _verify(ref, pts, free, pose, search.free_weight, 0.0, search.region)[0]
+
+    floor = score(1.0)
+    return all(score(t) >= floor for t in np.arange(1, steps + 1) / (steps + 1))
 
 
 def match(

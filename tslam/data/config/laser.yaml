@@ -106,5 +106,11 @@ backends:
     # Corridors make a match's runner-up nearly tie its best: such a match is held until
     # another keyframe's loop agrees with its best peak and with no other pairing of peaks.
     ambiguous_loops: group
+    # A runner-up joined to the best by scores no lower than its own is the best peak's
+    # shoulder (a corridor's slide along itself), not a second hypothesis: such a held match
+    # needs only another loop that agrees with its best. Look-alike places have a valley
+    # between their peaks and still need the unique pairing. Chosen on Intel and nine synthetic
+    # loops (docs/experiments.md, session 13).
+    runner_up_shoulders: same-peak
     map_extent_m: null
     map_resolution_m: 0.05
