@@ -143,3 +143,20 @@ def test_a_loop_whose_matches_all_nearly_tie_is_closed_where_they_agree(irregula
     assert {lp.reason for lp in grouped.loops() if lp.status == "added"} >= {"agreed"}
     before = position_errors(refused_poses, truth).max()
     assert position_errors(poses, truth).max() < 0.5 * before
+
+
+def test_corridor_matches_whose_runner_ups_are_the_same_slide_close_the_loop(tmp_path):
+    """A 35 m square (doors of seed 12): on the way back every held match's runner-up is its
+    best slid 0.3 m along the corridor, the same slide in each, so two matches agree runner-up
+    with runner-up as well as best with best. Taking such runner-ups as rival hypotheses
+    (``runner_up_shoulders="alternative"``) adds nothing; as the best peak's shoulder (the
+    packaged rule) the loop closes, every loop within 5 cm of the truth."""
+    log_path, rel_path = irregular_building_log(tmp_path, side=35.0, seed=12)
+    truth = np.load(tmp_path / "irregular_truth.npy")
+    rivals, _ = run_graph(log_path, rel_path, runner_up_shoulders="alternative")
+    assert not [lp for lp in rivals.loops() if lp.status == "added"]
+    assert sum(lp.reason == "ambiguity" for lp in rivals.loops()) >= 3
+    shoulders, _ = run_graph(log_path, rel_path)
+    loops = loop_errors(shoulders, truth)
+    assert len(loops) >= 3
+    assert np.all(loops[:, 1] < 0.05) and np.all(loops[:, 2] < 0.01)
