@@ -276,12 +276,16 @@ def worker(method: str, name: str, cpu_cap_s: float | None = None, overrides=Non
         }
         if h in storage_at:
             out["per_hour"][str(h)]["map_storage_mb"] = storage_at[h] / 1e6
+    diagnostics = backend.diagnostics() if hasattr(backend, "diagnostics") else {}
     if storage:
         spec = backend.model.spec
-        out["map_storage_mb_peak"] = max(storage) / 1e6
+        # the filter's own peak is taken after every fusion; the samples here every 50 whisks
+        # missed it (it comes in the first 100 whisks, while the particles still diverge)
+        peak = max(max(storage), diagnostics.get("map_storage_bytes_peak", 0))
+        out["map_storage_mb_peak"] = peak / 1e6
+        out["map_storage_mb_peak_sampled"] = max(storage) / 1e6
         out["map_unshared_mb"] = backend.n * spec.nx * spec.ny * 2 / 1e6
         out["map_cells"] = [spec.ny, spec.nx]
-    diagnostics = backend.diagnostics() if hasattr(backend, "diagnostics") else {}
     for key in (
         "map_pool_bytes",
         "n_keyframes",
@@ -393,6 +397,8 @@ def report(results: dict) -> str:
         if not r:
             continue
         front = f", front_end {r['front_end']}" if r.get("front_end") else ""
+        if r.get("merged_from"):
+            front += f" (an earlier run, from {Path(r['merged_from']).name})"
         runs = ""
         if r.get("repeats", 1) > 1:
             each = ", ".join(f"{v:.1f}" for v in r["total_cpu_s_runs"])
@@ -460,6 +466,11 @@ def main(argv=None) -> int:
         metavar="METHOD=COUNT",
         help=f"runs of a back-end, medians reported (default {REPEATS})",
     )
+    p.add_argument(
+        "--merge",
+        metavar="FILE",
+        help="take the back-ends not run now from this earlier results file (one report)",
+    )
     p.add_argument("--out", default=str(RESULTS / "bench_scale.json"))
     p.add_argument(
         "--report", action="store_true", help="rewrite the report from the stored figures"
@@ -495,6 +506,12 @@ def main(argv=None) -> int:
             print(f"{method} run {r + 1}: {runs[-1]['total_cpu_s']:.0f} CPU s", flush=True)
         results[method] = combine_runs(runs)
         Path(args.out).with_suffix(".partial.json").write_text(json.dumps(results, indent=1))
+    if args.merge:
+        earlier = json.loads(Path(args.merge).read_text())
+        for method in ("pf", "graph"):
+            if method in earlier and method not in results:
+                results[method] = {**earlier[method], "merged_from": args.merge}
+                results.setdefault("overrides_merged", {})[method] = earlier.get("overrides")
     return _write(results, args.out)
 
 
