@@ -1,18 +1,21 @@
 """ICP: a pose refined by point-to-line Gauss-Newton with Huber weights, and its one result.
 
-Two correspondence structures, one for each use, with one result (:class:`IcpResult`):
+One Gauss-Newton kernel (:func:`icp_to_submap`, compiled by numba) does every point-to-line
+ICP: it pairs each point with its nearest point of a :class:`Submap` (points bucketed in square
+cells, with normals) within a gate that may shrink over the iterations, takes point-to-line rows
+where the submap point has a normal and point-to-point rows where it has none, and weighs a
+Gaussian prior on the initial guess. Its two callers:
 
-- :func:`icp` matches against a :class:`~tslam.matching.field.Reference` (k-d tree, normals
-  from the neighbours): point-to-line rows where the reference point has a normal and
-  point-to-point rows where it has none, or the closed-form point-to-point alignment
+- :func:`icp` against a :class:`~tslam.matching.field.Reference` (normals from the neighbours,
+  none where too few): the kernel at a fixed gate over the reference's points with a prior too
+  weak to move anything; or, ``point-to-point``, the closed-form alignment
   (:func:`tslam.geometry.align_2d`) per iteration. The loop-closure matcher
   (:func:`tslam.matching.registration.match`) refines its search's pose with it.
   ``icp_open3d`` runs open3d's ``registration_icp`` on the same points with z = 0, for
   comparison (``benchmarks/bench_scan_matching.py``).
-- :func:`icp_to_submap` matches a scan against a :class:`Submap` (points bucketed in square
-  cells, normals from the scan order) with a correspondence gate that shrinks over the
-  iterations and a Gaussian prior on the initial guess, compiled by numba: the scan
-  odometry's matcher (:mod:`tslam.matching.scan_odometry`), thousands of calls per log.
+- the scan odometry (:mod:`tslam.matching.scan_odometry`), thousands of calls per log: a scan
+  against its rolling submap (normals from the scan order), the gate shrinking, the odometry as
+  the prior.
 
 A pose ``(x, y, theta)`` maps source points into the reference (submap) frame:
 ``q = R(theta) p + (x, y)``.
@@ -81,33 +84,15 @@ def icp(
     pose = np.asarray(initial, dtype=float).reshape(3).copy()
     if method not in ("point-to-line", "point-to-point"):
         raise TslamError(f"unknown ICP method {method!r}: use point-to-line or point-to-point")
-    converged = starved = False
-    iterations = 0
-    for iterations in range(1, max_iterations + 1):  # noqa: B007 (reported after the loop)
-        q, nrm, ok, p_ok = nearest_pairs(ref, pts, pose, max_distance)
-        if ok.sum() < 3:
-            starved = True
-            break
-        if method == "point-to-point":
-            h = geometry.align_2d(geometry.transform_points(pose, p_ok), q)
-            new = geometry.compose(h, pose)
-            step = np.abs(np.r_[new[:2] - pose[:2], geometry.wrap_angle(new[2] - pose[2])])
-            pose = new
-        else:
-            r, jac = pair_residuals(pose, p_ok, q, nrm)
-            w = _huber_weights(r, huber)
-            a = jac.T @ (w[:, None] * jac)
-            b = jac.T @ (w * r)
-            try:
-                delta = -np.linalg.solve(a + 1e-9 * np.eye(3), b)
-            except np.linalg.LinAlgError:
-                break
-            pose = pose + delta
-            pose[2] = geometry.wrap_angle(pose[2])
-            step = np.abs(delta)
-        if step[:2].max() < tolerance and step[2] < tolerance:
-            converged = True
-            break
+    if method == "point-to-line":
+        # the one Gauss-Newton kernel (icp_to_submap's), at a fixed gate, over the reference
+        submap = Submap(ref.points, ref.normals, max_distance, 0.0)
+        gates = np.full(max_iterations, float(max_distance))
+        out = icp_to_submap(submap, pts, pose, _NO_PRIOR, gates, 1.0, huber, 3, tolerance)
+        pose, iterations, converged, starved = out.pose, out.iterations, out.converged, not out.ok
+    else:
+        pose, iterations, converged, starved = _point_to_point(ref, pts, pose, max_distance,
+                                                               max_iterations, tolerance)  # fmt: skip
     q, nrm, ok, p_ok = nearest_pairs(ref, pts, pose, max_distance)
     if ok.sum() >= 1:
         r, jac = pair_residuals(pose, p_ok, q, nrm)
@@ -116,6 +101,31 @@ def icp(
     else:
         rms, hess = float("inf"), np.zeros((3, 3))
     return IcpResult(pose, iterations, converged, rms, int(ok.sum()), hess, not starved)
+
+
+def _point_to_point(ref, pts, pose, max_distance, max_iterations, tolerance):
+    """The closed-form rigid alignment of the pairs, iterated: ``(pose, iterations,
+    converged, starved)``."""
+    converged = starved = False
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):  # noqa: B007 (reported after the loop)
+        q, _, ok, p_ok = nearest_pairs(ref, pts, pose, max_distance)
+        if ok.sum() < 3:
+            starved = True
+            break
+        h = geometry.align_2d(geometry.transform_points(pose, p_ok), q)
+        new = geometry.compose(h, pose)
+        step = np.abs(np.r_[new[:2] - pose[:2], geometry.wrap_angle(new[2] - pose[2])])
+        pose = new
+        if step[:2].max() < tolerance and step[2] < tolerance:
+            converged = True
+            break
+    return pose, iterations, converged, starved
+
+
+#: A prior too weak to move anything (information 1e-9 per unit): it keeps the normal
+#: equations regular where the pairs leave a direction free.
+_NO_PRIOR = np.full(3, 1e-9**-0.5)
 
 
 def nearest_pairs(ref, pts, pose, max_distance):
@@ -148,11 +158,6 @@ def pair_residuals(pose, p, q, nrm):
     j_pt[0::2, 2] = d_pt[:, 0]
     j_pt[1::2, 2] = d_pt[:, 1]
     return np.concatenate([r_line, r_pt]), np.vstack([j_line, j_pt])
-
-
-def _huber_weights(r, k):
-    a = np.abs(r)
-    return np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
 
 
 def icp_open3d(
@@ -293,9 +298,25 @@ def _nearest(px, py, ox, oy, cell, nx, ny, start, mp, gate):
 
 
 @numba.njit(cache=True)
-def _icp_to_submap(
-    points, guess, prior_info, ox, oy, cell, nx, ny, start, mp, mn, gates, info_r, huber, min_pairs
-):
+def _accumulate(h, g, w, j0, j1, j2, r):
+    h[0, 0] += w * j0 * j0
+    h[0, 1] += w * j0 * j1
+    h[0, 2] += w * j0 * j2
+    h[1, 1] += w * j1 * j1
+    h[1, 2] += w * j1 * j2
+    h[2, 2] += w * j2 * j2
+    g[0] += w * j0 * r
+    g[1] += w * j1 * r
+    g[2] += w * j2 * r
+
+
+@numba.njit(cache=True)
+def _gauss_newton(
+    points, guess, prior_info, ox, oy, cell, nx, ny, start, mp, mn, gates, info_r, huber,
+    min_pairs, tolerance,
+):  # fmt: skip
+    """The ICP kernel (:func:`icp_to_submap`): ``(pose, pairs, rms, iterations, ok,
+    converged)``."""
     pose = guess.copy()
     converged = False
     n_pairs = 0
@@ -319,22 +340,25 @@ def _icp_to_submap(
                 continue
             n_pairs += 1
             nxk, nyk = mn[k, 0], mn[k, 1]
+            if nxk == 0.0 and nyk == 0.0:
+                # a reference point without a normal: two point-to-point rows
+                for axis in range(2):
+                    r = (wx - mp[k, 0]) if axis == 0 else (wy - mp[k, 1])
+                    sq += r * r
+                    a = abs(r)
+                    w = info_r if a <= huber else info_r * huber / a
+                    j2 = -(wy - pose[1]) if axis == 0 else wx - pose[0]
+                    _accumulate(h, g, w, 1.0 - axis, float(axis), j2, r)
+                continue
             r = nxk * (wx - mp[k, 0]) + nyk * (wy - mp[k, 1])
             sq += r * r
             a = abs(r)
             w = info_r if a <= huber else info_r * huber / a
             j0, j1, j2 = nxk, nyk, nyk * (wx - pose[0]) - nxk * (wy - pose[1])
-            h[0, 0] += w * j0 * j0
-            h[0, 1] += w * j0 * j1
-            h[0, 2] += w * j0 * j2
-            h[1, 1] += w * j1 * j1
-            h[1, 2] += w * j1 * j2
-            h[2, 2] += w * j2 * j2
-            g[0] += w * j0 * r
-            g[1] += w * j1 * r
-            g[2] += w * j2 * r
+            _accumulate(h, g, w, j0, j1, j2, r)
         if n_pairs < min_pairs:
-            return guess.copy(), n_pairs, np.nan, it, False, False
+            # starved: the pose reached so far (the guess if it starved at once), not ok
+            return pose, n_pairs, np.nan, it, False, False
         h[1, 0] = h[0, 1]
         h[2, 0] = h[0, 2]
         h[2, 1] = h[1, 2]
@@ -349,7 +373,7 @@ def _icp_to_submap(
         delta = -np.linalg.solve(h, g)
         pose += delta
         rms = np.sqrt(sq / n_pairs)
-        small = abs(delta[0]) + abs(delta[1]) < 1e-4 and abs(delta[2]) < 1e-4
+        small = abs(delta[0]) + abs(delta[1]) < tolerance and abs(delta[2]) < tolerance
         if small and gate <= min_gate:
             converged = True
             break
@@ -377,15 +401,19 @@ def icp_to_submap(
     residual_sigma: float,
     huber: float,
     min_pairs: int,
+    tolerance: float = 1e-4,
 ) -> IcpResult:
     """Point-to-line ICP of ``points (P, 2)`` (robot frame) against ``submap`` (world frame)
     from ``guess (3,)``, with a Gaussian prior of ``prior_sigma (3,)`` on ``guess``.
 
     Iteration ``i`` pairs each point with its nearest submap point within ``gates[i]`` (m);
     residuals of ``residual_sigma`` (m) are Huber-weighted beyond ``huber`` (m). Fewer than
-    ``min_pairs`` pairs at any iteration: ``ok`` False and the guess returned."""
+    ``min_pairs`` pairs at an iteration: ``ok`` False and the pose reached so far returned (the
+    guess, if it starved at once). It stops once a step moves less than ``tolerance`` (the sum
+    of its x and y, m, and its turn, rad) at the smallest gate. A submap point without a normal
+    (``(0, 0)``) gives two point-to-point rows."""
     prior_info = 1.0 / np.maximum(np.asarray(prior_sigma, float), 1e-6) ** 2
-    pose, n_pairs, rms, it, ok, converged = _icp_to_submap(
+    pose, n_pairs, rms, it, ok, converged = _gauss_newton(
         np.ascontiguousarray(points, dtype=np.float64),
         np.asarray(guess, dtype=np.float64),
         prior_info,
@@ -401,5 +429,6 @@ def icp_to_submap(
         1.0 / residual_sigma**2,
         huber,
         min_pairs,
+        tolerance,
     )
     return IcpResult(pose, int(it), bool(converged), float(rms), int(n_pairs), None, bool(ok))
