@@ -2,7 +2,6 @@
 the laser benchmark pipeline on a synthesised CARMEN log unlike the Intel one (ROBOTLASER1,
 361 beams, 8 m maximum range, 10 Hz, a laser mounted off the robot's centre)."""
 
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -303,23 +302,22 @@ def test_scan_odometry_beats_the_odometry_on_the_synthetic_log(synthetic):
 
 
 # ---------------------------------------------------------------- the whole pipeline
-def load_bench():
-    spec = importlib.util.spec_from_file_location(
-        "bench_laser", REPO / "benchmarks" / "bench_laser.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_the_benchmark_runs_unchanged_on_another_carmen_log(synthetic, tmp_path):
+    """benchmarks/sweeps/laser.yaml on a log it was never made for, with its relations beside
+    it: every method scored, the tables and the maps written, the pf's seeds all run and the
+    deterministic methods once."""
+    from tslam import cli
+
     log_path, rel_path = synthetic
-    bench = load_bench()
-    out = bench.bench(
-        log_path, out_dir=tmp_path / "res", name="loop", progress=False, isolate=False
-    )
-    summary = json.loads((tmp_path / "res" / "bench_loop.json").read_text())
-    assert set(summary["methods"]) == {"dead-reckoning", "scan-matching", "pf", "graph"}
+    out = tmp_path / "res"
+    sweep_file = REPO / "benchmarks" / "sweeps" / "laser.yaml"
+    argv = ["bench", str(sweep_file), "--log", str(log_path), "--out", str(out)]
+    assert cli.main([*argv, "--workers", "1", "--quiet"]) == 0
+    name = Path(log_path).name.split(".")[0]
+    summary = json.loads((out / f"bench_{name}.json").read_text())
+    assert list(summary["methods"]) == ["dead-reckoning", "scan-matching", "pf", "graph"]
+    assert [x["seed"] for x in summary["methods"]["pf"]["seeds"]] == [0, 1, 2]
+    assert len(summary["methods"]["graph"]["seeds"]) == 1
     for method, row in summary["methods"].items():
         assert row["relations_n"] == len(relations.read_relations(rel_path)), method
         for key in (
@@ -329,12 +327,16 @@ def test_the_benchmark_runs_unchanged_on_another_carmen_log(synthetic, tmp_path)
             "rot_abs_mean_rad",
             "rot_sq_mean_rad2",
             "total_s",
+            "cpu_s",
             "peak_rss_mb",
+            "contradiction",
         ):
             assert math.isfinite(row[key]), (method, key)
-    assert (tmp_path / "res" / "bench_loop.md").read_text().count("|") > 10
-    assert (tmp_path / "res" / "bench_loop_maps.png").stat().st_size > 10_000
+    pf = sorted(x["trans_abs_mean_m"] for x in summary["methods"]["pf"]["seeds"])
+    assert summary["methods"]["pf"]["trans_abs_mean_m"] == pf[1]  # the median run
+    assert (out / f"bench_{name}.md").read_text().count("|") > 10
+    assert (out / f"bench_{name}_maps.png").stat().st_size > 10_000
+    assert (out / "bench_laser.md").read_text().count(f"| {name} |") == 4
     dr = summary["methods"]["dead-reckoning"]["trans_abs_mean_m"]
     for method in ("scan-matching", "pf", "graph"):
         assert summary["methods"][method]["trans_abs_mean_m"] < 0.5 * dr, method
-    assert out["methods"] == summary["methods"]

@@ -189,3 +189,17 @@ def test_an_outside_back_end_is_fingerprinted_by_its_file_as_first_run(
     source.write_text(source.read_text() + "# edited\n")
     assert method_fingerprint(name) == first  # this process still runs the code it imported
     assert method_fingerprint(name, fresh=True) not in (None, first)
+
+
+def test_a_run_reports_its_own_peak_memory_not_the_process_peak_so_far():
+    """A sweep worker runs many runs: each reports the peak of its own run, not that of an
+    earlier, larger one in the same process."""
+    from tslam import run as run_module
+
+    if not run_module.reset_peak_rss():
+        pytest.skip("this system cannot reset a process's peak resident size")
+    big = np.ones(300 * 2**20 // 8)  # 300 MiB, touched
+    before = run_module.peak_rss_mb()
+    del big
+    res = run_module.run("shrewbot-arena", "dead-reckoning", max_steps=50)
+    assert 0 < res.peak_rss_mb < before - 200

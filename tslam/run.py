@@ -107,8 +107,28 @@ def versions() -> dict:
 
 
 def peak_rss_mb() -> float:
-    """Peak resident set size of this process so far, MiB (Linux reports KiB)."""
+    """Peak resident set size of this process since :func:`reset_peak_rss` (or since it
+    started), MiB: Linux's ``VmHWM``, else ``ru_maxrss`` (never reset)."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def reset_peak_rss() -> bool:
+    """Start :func:`peak_rss_mb`'s peak again from the present resident size (Linux: ``5`` to
+    ``/proc/self/clear_refs``), so that each run in a long-lived sweep worker reports its own
+    peak; returns whether it could."""
+    try:
+        with open("/proc/self/clear_refs", "w") as refs:
+            refs.write("5")
+        return True
+    except OSError:
+        return False
 
 
 @dataclass
@@ -415,6 +435,7 @@ def run(
         return result
     settings = dict(settings or {})
     check_request(method, settings, noise_level, seed, max_steps)
+    reset_peak_rss()  # this run's own peak, also in a worker that ran others before
     lam = default_noise_level(settings) if noise_level is None else float(noise_level)
     with doing(f"reading {getattr(log, 'name', None) or log}"):
         src = sources.open_source(log, lam, relations, max_steps)

@@ -13,7 +13,7 @@ beam grazing a corner, ``tests/test_scan_consistency.py``), and on real logs wel
 for a good map (people, glass, doors that open). Lower is more consistent, and only comparisons
 on one log mean anything (``benchmarks/results/bench_laser.md`` has each log's figures). It needs neither relations nor ground truth, so
 it scores a log that has none, and it ranks poses as relation errors do where both exist
-(``benchmarks/bench_laser.py`` prints both).
+(``benchmarks/sweeps/laser.yaml``'s tables give both).
 """
 
 from __future__ import annotations

@@ -18,6 +18,8 @@ from tslam.matching import scan_odometry
 class ScanMatching:
     """Back-end ``scan-matching`` (see the module doc)."""
 
+    deterministic = True  # no random numbers: a sweep runs one realisation
+
     class Settings(pydantic.BaseModel):
         model_config = pydantic.ConfigDict(extra="forbid")
 
