@@ -331,7 +331,7 @@ def test_a_sweep_that_cannot_write_its_store_is_one_line_and_the_store_stays(
     out = tmp_path / "sweep"
     argv = ["bench", "--log", "small.npz", "--methods", "pf", "--grid", "n_particles=3,4,5",
             "--max-steps", "10", "--out", str(out), "--workers", "1", "--quiet"]  # fmt: skip
-    saved = sweep._save_run
+    saved = sweep.engine._save_run
     calls = []
 
     def full_disk(*args):
@@ -340,7 +340,7 @@ def test_a_sweep_that_cannot_write_its_store_is_one_line_and_the_store_stays(
             raise OSError(errno.ENOSPC, "No space left on device", str(out / "runs"))
         return saved(*args)
 
-    monkeypatch.setattr(sweep, "_save_run", full_disk)
+    monkeypatch.setattr(sweep.engine, "_save_run", full_disk)
     status = cli.main(argv)
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.startswith("tslam:")]
@@ -352,7 +352,7 @@ def test_a_sweep_that_cannot_write_its_store_is_one_line_and_the_store_stays(
     def read_only(folder):
         raise PermissionError(errno.EACCES, "Permission denied", str(folder / ".lock"))
 
-    monkeypatch.setattr(sweep, "_locked", read_only)
+    monkeypatch.setattr(sweep.engine, "locked", read_only)
     before = snapshot(out)
     assert cli.main(argv) == 1
     assert "Permission denied" in capsys.readouterr().err

@@ -155,7 +155,7 @@ def test_bad_settings_are_refused():
 
 def test_match_covariance_is_rotated_into_the_factor_frame():
     """gtsam's Between residual is in the measured pose's frame: perturbing the relative pose
-    in j's frame by samples of ``cov`` must give residuals of covariance ``_to_k_frame``."""
+    in j's frame by samples of ``cov`` must give residuals of covariance ``to_k_frame``."""
     rng = np.random.default_rng(0)
     z = np.array([0.1, -0.05, 1.2])
     cov = np.array([[1e-4, 0, 0], [0, 4e-2, 0], [0, 0, 1e-6]])  # blind along j's y
@@ -163,7 +163,7 @@ def test_match_covariance_is_rotated_into_the_factor_frame():
     perturbed = z + d  # (x, y, theta) offsets in j's frame
     residual = geometry.ominus(perturbed, z)  # the factor's residual, in k's frame
     np.testing.assert_allclose(
-        np.cov(residual.T), pose_graph._to_k_frame(cov, z[2]), rtol=0.05, atol=2e-5
+        np.cov(residual.T), pose_graph.to_k_frame(cov, z[2]), rtol=0.05, atol=2e-5
     )
 
 

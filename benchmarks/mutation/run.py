@@ -87,7 +87,7 @@ MODULES = {
                           [PINNED], 8, (
         "PoseGraph._match@if not np.all(np.isfinite(r.covariance))", "PoseGraph._admit",
         "PoseGraph._consistent", "PoseGraph._expire", "_on_ridge", "_pose_error",
-        "_to_k_frame")),
+        "to_k_frame")),
 }  # fmt: skip
 #: Binary-operator mutants whose new operator is bitwise, a shift, a floor division, a modulo or
 #: a power. Except in integer index arithmetic these raise a TypeError on floats or swamp the

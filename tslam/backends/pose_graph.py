@@ -23,7 +23,7 @@ variables and factors; then **loop closures**:
   ``ambiguity <= max_ambiguity``, and the innovation (match against estimate) within
   ``innovation_chi2`` of its covariance; covariances of the relative pose are of ``(x, y)`` in
   ``j``'s frame and are rotated into ``k``'s (the frame of gtsam's Between residual) before the
-  test and the factor (``_to_k_frame``); ``loop_information="observed"`` keeps only the
+  test and the factor (``to_k_frame``); ``loop_information="observed"`` keeps only the
   directions the match observes better than the estimate (``min_information_gain``); a match
   whose search score is below ``min_score - early_reject_margin`` stops after the search;
 - robustness: with ``consistency="pairwise"`` a verified loop waits (``consistency_window``
@@ -593,9 +593,9 @@ class PoseGraph:
         two marginals (iSAM2, cross-correlation ignored) and the odometry's between them; or
         (``relative_covariance="joint"``) iSAM2's own, from the two poses' joint marginal."""
         if self.s.relative_covariance == "joint":
-            # gtsam's is in k's frame; x, y back into j's (the inverse of _to_k_frame's turn)
+            # gtsam's is in k's frame; x, y back into j's (the inverse of to_k_frame's turn)
             turn = geometry.ominus(xk, xj)[2]
-            return _to_k_frame(self.opt.relative_covariance(j, k), -turn)
+            return to_k_frame(self.opt.relative_covariance(j, k), -turn)
         by_marginals = _relative_covariance(
             xj, xk, self._keyframe_at(j).covariance, self._keyframe_at(k).covariance
         )
@@ -671,14 +671,14 @@ class PoseGraph:
             return loop
         # The match's and the estimate's covariances are of (x, y) in j's frame; gtsam's
         # Between residual (and _pose_error) is in the measured pose's (k's) frame.
-        match_cov = _to_k_frame(r.covariance, r.pose[2])
+        match_cov = to_k_frame(r.covariance, r.pose[2])
         information = np.linalg.inv(match_cov)
         information = 0.5 * (information + information.T)
         loop = Loop(j, kf.step, r.pose, information, r.score, r.overlap, r.ambiguity)
         loop.keyframe = len(self._keyframes)
         loop.guess, loop.sigmas = guess, r.sigmas
         innovation = _pose_error(guess, r.pose)
-        prior_k = _to_k_frame(cov, guess[2])
+        prior_k = to_k_frame(cov, guess[2])
         chi2 = innovation @ np.linalg.solve(prior_k + match_cov, innovation)
         observed = 3
         if s.loop_information == "observed":
@@ -770,8 +770,8 @@ class PoseGraph:
         sig = self._mean_sigma()
         steps = abs(a.k - b.k) + abs(a.j - b.j)
         # the loops' covariances back in their j frames (the cycle's), from their k frames
-        cov_a = _to_k_frame(np.linalg.inv(a.information), -a.z[2])
-        cov_b = _to_k_frame(np.linalg.inv(b.information), -b.z[2])
+        cov_a = to_k_frame(np.linalg.inv(a.information), -a.z[2])
+        cov_b = to_k_frame(np.linalg.inv(b.information), -b.z[2])
         cov = cov_a + cov_b + np.diag(steps * sig**2)
         e = _pose_error(np.zeros(3), cycle)
         return bool(e @ np.linalg.solve(cov, e) <= self.s.consistency_chi2)
@@ -907,7 +907,7 @@ class PoseGraph:
         e = _pose_error(
             geometry.ominus(self._dr[k], self._dr[j]), geometry.ominus(poses[k], poses[j])
         )
-        cov = _to_k_frame(
+        cov = to_k_frame(
             self._odometry_covariance(j, k), geometry.ominus(self._dr[k], self._dr[j])[2]
         )
         return float(e @ np.linalg.solve(cov, e))
@@ -1052,7 +1052,7 @@ def _observed_information(information, prior, gain: float, floor: float = 1e-3):
     return 0.5 * (out + out.T), int(keep.sum())
 
 
-def _to_k_frame(cov, theta) -> np.ndarray:
+def to_k_frame(cov, theta) -> np.ndarray:
     """A covariance of ``(x, y, theta)`` of a relative pose in j's frame rotated into the
     pose's own frame (gtsam's ``Pose2`` tangent at the measurement: ``dt_k = R^T dt_j``)."""
     t = np.eye(3)
@@ -1063,8 +1063,8 @@ def _to_k_frame(cov, theta) -> np.ndarray:
 
 def _to_world(pose, cov_body) -> np.ndarray:
     """gtsam's ``Pose2`` marginal (right perturbation, the pose's own frame) in world axes:
-    the inverse of :func:`_to_k_frame`'s turn."""
-    return _to_k_frame(cov_body, -pose[2])
+    the inverse of :func:`to_k_frame`'s turn."""
+    return to_k_frame(cov_body, -pose[2])
 
 
 def _world_position_covariance(pose, cov_body) -> np.ndarray:

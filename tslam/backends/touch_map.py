@@ -379,9 +379,9 @@ class MapFrontEnd:
         j_main = self._anchor_step(int(np.median(own)))
         xj = poses[j_main]
         prior = g._relative_covariance(j_main, n, xj, here)
-        from tslam.backends.pose_graph import _to_k_frame
+        from tslam.backends.pose_graph import to_k_frame
 
-        prior_k = _to_k_frame(prior, geometry.ominus(here, xj)[2]) * np.outer(scale, scale)
+        prior_k = to_k_frame(prior, geometry.ominus(here, xj)[2]) * np.outer(scale, scale)
         dr = basis.T @ (delta * scale)
         c = basis.T @ prior_k @ basis + np.diag(1.0 / kept)
         chi2 = float(dr @ np.linalg.solve(c, dr))
