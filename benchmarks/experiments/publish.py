@@ -16,18 +16,26 @@ page is the leaderboard over all its logs.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
-sys.path.insert(0, str(HERE))  # results_page.py sits beside this script, outside the package
 ORDER = ("localisation", "mapping", "params", "slam", "graph", "behaviour", "suite")
 
 
+def _results_page():
+    """``results_page.py``, beside this script: this repository's tooling, not the package's."""
+    spec = importlib.util.spec_from_file_location("results_page", HERE / "results_page.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def run(name: str, realisations: int | None, workers: int | None) -> None:
-    import results_page
+    results_page = _results_page()
 
     spec = results_page.spec_path(name)
     if not spec.exists():
@@ -60,7 +68,7 @@ def main(argv=None) -> int:
     sub.add_parser("page")
     args = p.parse_args(argv)
 
-    import results_page
+    results_page = _results_page()
 
     if args.cmd == "run":
         run(args.name, args.realisations, args.workers)
