@@ -222,16 +222,10 @@ def figure(scans, results: dict, path: Path, title: str) -> Path:
             f"{row['trans_abs_mean_m']:.3f} ± {row['trans_abs_std_m']:.3f} m, " if scored else ""
         )
         ax.set_title(f"{method}: {error}CPU {row['cpu_s']:.0f} s")
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
+        _in_metres(ax)
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, title, path)
 
 
 def backend_map_figure(results: dict, path: Path, title: str) -> Path | None:
@@ -258,9 +252,19 @@ def backend_map_figure(results: dict, path: Path, title: str) -> Path | None:
             ax.set_xlim(x0 + r * (seen[0] - 20), x0 + r * (seen[-1] + 20))
             ax.set_ylim(y0 + r * (rows[0] - 20), y0 + r * (rows[-1] + 20))
         ax.set_title(f"{method}: its own map ({grid.resolution * 100:.0f} cm cells)")
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
+        _in_metres(ax)
+    return _save(fig, title, path)
+
+
+def _in_metres(ax) -> None:
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+
+
+def _save(fig, title: str, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
