@@ -94,6 +94,16 @@ def test_polygon_with_exact_contacts_maps_the_outline_within_a_centimetre():
     assert any(lp["k"] - lp["j"] >= 140 for lp in d["loops"] if lp["status"] == "added")
 
 
+def map_graph_and_bare_chain(ctx):
+    """The map front-end's graph and the bare odometry chain (no loops) on ``ctx``, both with
+    odometry sigmas floored only at 1e-7."""
+    floor = {"min_odometry_sigma": (1e-7, 1e-7, 1e-7)}
+    be, _ = make_backend("graph", {"front_end": "map", **floor}, ctx, np.random.default_rng(0))
+    no_loops = {"front_end": "submaps", "max_candidates": 0}
+    dead, _ = make_backend("graph", {**no_loops, **floor}, ctx, np.random.default_rng(0))
+    return be, dead
+
+
 def turn_variance_ratios(sigma):
     """At the centre of a circular wall, turning on the spot with odometry sigmas ``sigma``:
     the graph's marginal variance of the heading (the turn about the wall's centre) over dead
@@ -104,11 +114,7 @@ def turn_variance_ratios(sigma):
     truth = np.c_[np.zeros(n), np.zeros(n), geometry.wrap_angle(0.04 * np.arange(n))]
     t = np.linspace(0, 2 * np.pi, 600, endpoint=False)
     _, steps = exact_log(truth, 0.15 * np.c_[np.cos(t), np.sin(t)], rng, sigma, 0.0, cone=1.0)
-    ctx = RunContext("whisker", truth[0], n, 1.0, sigma)
-    floor = {"min_odometry_sigma": (1e-7, 1e-7, 1e-7)}
-    be, _ = make_backend("graph", {"front_end": "map", **floor}, ctx, np.random.default_rng(0))
-    no_loops = {"front_end": "submaps", "max_candidates": 0}  # the bare odometry chain
-    dead, _ = make_backend("graph", {**no_loops, **floor}, ctx, np.random.default_rng(0))
+    be, dead = map_graph_and_bare_chain(RunContext("whisker", truth[0], n, 1.0, sigma))
     turn, position = [], []
     for s in steps:
         be.step(s)
@@ -151,11 +157,7 @@ def slide_variance_ratios(sigma):
     truth = np.c_[0.005 * np.arange(n), np.zeros(n), np.zeros(n)]
     x = np.arange(-0.3, 1.6, 0.004)
     _, steps = exact_log(truth, np.c_[x, np.full(len(x), 0.1)], rng, sigma, 0.0, cone=1.2)
-    ctx = RunContext("whisker", truth[0], n, 1.0, sigma)
-    floor = {"min_odometry_sigma": (1e-7, 1e-7, 1e-7)}
-    be, _ = make_backend("graph", {"front_end": "map", **floor}, ctx, np.random.default_rng(0))
-    no_loops = {"front_end": "submaps", "max_candidates": 0}  # the bare odometry chain
-    dead, _ = make_backend("graph", {**no_loops, **floor}, ctx, np.random.default_rng(0))
+    be, dead = map_graph_and_bare_chain(RunContext("whisker", truth[0], n, 1.0, sigma))
     ratios = []
     for s in steps:
         be.step(s)

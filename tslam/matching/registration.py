@@ -96,10 +96,10 @@ class MatchResult:
         return np.sqrt(np.diag(self.covariance))
 
 
-def _verify(ref, pts, free, pose, free_weight, overlap_distance, region):
-    """``(score, overlap, observed_fraction)`` at ``pose``; with ``region="observed"`` the
-    contacts' part of the score and the overlap are of the contacts inside what the reference
-    observed (the score is -inf if none is)."""
+def _score_at(ref, pts, free, pose, free_weight, region):
+    """``(score, scored contacts, observed_fraction)`` at ``pose``, as the search scores; with
+    ``region="observed"`` the contacts' part is of those inside what the reference observed
+    (the score is -inf if none is)."""
     moved = geometry.transform_points(pose, pts)
     inside = ref.observed(moved)
     vf = None
@@ -107,11 +107,19 @@ def _verify(ref, pts, free, pose, free_weight, overlap_distance, region):
         vf = ref.likelihood(geometry.transform_points(pose, free))
     if region == "observed":
         if not inside.any():
-            return -np.inf, 0.0, 0.0
+            return -np.inf, moved[:0], 0.0
         moved = moved[inside]
-    score = float(mean_score(ref.likelihood(moved), vf, free_weight))
+    return float(mean_score(ref.likelihood(moved), vf, free_weight)), moved, float(inside.mean())
+
+
+def _verify(ref, pts, free, pose, free_weight, overlap_distance, region):
+    """``(score, overlap, observed_fraction)`` at ``pose`` (:func:`_score_at`); the overlap is
+    of the scored contacts."""
+    score, moved, fraction = _score_at(ref, pts, free, pose, free_weight, region)
+    if not len(moved):
+        return score, 0.0, fraction
     overlap = float(np.mean(ref.distance_to(moved) <= overlap_distance))
-    return score, overlap, float(inside.mean())
+    return score, overlap, fraction
 
 
 def runner_up_is_shoulder(
@@ -130,7 +138,7 @@ def runner_up_is_shoulder(
 
     def score(t: float) -> float:
         pose = best + t * np.array([second[0] - best[0], second[1] - best[1], turn])
-        return _verify(ref, pts, free, pose, search.free_weight, 0.0, search.region)[0]
+        return _score_at(ref, pts, free, pose, search.free_weight, search.region)[0]
 
     floor = score(1.0)
     return all(score(t) >= floor for t in np.arange(1, steps + 1) / (steps + 1))

@@ -315,10 +315,10 @@ def summarise(folder) -> dict:
     for r in sorted(records, key=lambda r: (order.get(r["method"], len(order)), r["seed"])):
         by_log[r["log"]].setdefault(r["method"], []).append(r)
     summaries = []
+    cfg = laser.load_config()
     for log, methods in by_log.items():
         name = log_name(log)
         path, _ = datasets.resolve(log)
-        cfg = laser.load_config()
         runs = {m: [RunResult.load(folder / r["folder"]) for r in rs] for m, rs in methods.items()}
         n_steps = max(len(res.poses) for rs in runs.values() for res in rs)
         scans = laser.Scans(carmen.read_carmen(path), cfg.front_end, n_steps)
